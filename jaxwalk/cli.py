@@ -1,4 +1,4 @@
-"""``jaxwalk simulate | fixedpoint | continue | reproduce | params``: parse, call :mod:`jaxwalk.runs`, write.
+"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | params``: parse, call :mod:`jaxwalk.runs`, write.
 
 Errors in the input (config, --set) print one line and exit with status 2.
 """
@@ -8,6 +8,8 @@ import json
 import os
 import sys
 from pathlib import Path
+
+import jax.numpy as jnp
 
 from . import models, plots, runs
 from .config import ConfigError, load
@@ -90,6 +92,56 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_optimize(args) -> int:
+    from . import optimize
+    from .params import replace
+
+    cfg = load(args.config, tuple(args.set))
+    optimize.problem(cfg)  # config errors before any compiling
+    out = _out(args, "optimize")
+    s = optimize.run(cfg, out, log=print, verify_steps=args.verify_steps)
+    _write_json(out / "summary.json", s)
+    if s["status"] == "invalid_start":
+        print(f"{cfg.model.name}: no valid gait to start from: {s['reason']} -> {out}/summary.json")
+        return 1
+    (out / "optimized.toml").write_text(optimize.config_text(cfg, s))
+    plots.history(s["history"], out / "history.png")
+    fin, ini = s["final"], s["initial"]
+    v = fin.get("verification") or {}
+    if v:
+        plots.spectrum({"start": [complex(*e) for e in ini["eigenvalues"]],
+                        "final": [complex(*e) for e in v["eigenvalues"]]},
+                       out / "eigenvalues.png", title="step-map eigenvalues, start and final")
+        for label, rec in (("start", ini), ("final", {**fin, "state": v["state"]})):
+            p = replace(cfg.params, **rec["params"])
+            info = runs.step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
+            segs, _ = runs.segments_of(cfg.model, p, cfg.solver, [info])
+            plots.angles(cfg.model, segs, out / f"angles_{label}.png", title=f"{label} gait: one period")
+    print(f"{cfg.model.name}: {s['status']}; objective {ini['objective']:.5g} -> {fin['objective']:.5g}, "
+          f"spectral radius {ini['spectral_radius']:.4f} -> {fin['spectral_radius']:.4f}; re-simulated: "
+          f"{v.get('status')}, {v.get('walk', {}).get('steps_completed')} steps -> {out}/summary.json")
+    return 0
+
+
+def cmd_basin(args) -> int:
+    from . import basin
+
+    if args.max_chunks is not None and args.max_chunks < 1:
+        raise ConfigError(f"--max-chunks: must be >= 1, got {args.max_chunks}")
+    cfg = load(args.config, tuple(args.set))
+    basin.spec(cfg)  # config errors before any compiling
+    out = _out(args, "basin")
+    s = basin.run(cfg, out, max_chunks=args.max_chunks)
+    if s is None:
+        print(f"basin: stopped with chunks left; run the same command again to resume -> {out}")
+        return 0
+    radii = s.get("survival", {}).get("radii", [])
+    curve = ", ".join(f"{r['radius']:g}: {r['fraction_converged']:.3f}" for r in radii)
+    print(f"{cfg.model.name}: {s['n']} states, {s['fraction_converged']:.3f} converged"
+          f"{f' (by radius: {curve})' if curve else ''} in {s['wall_time_s']:.0f} s -> {out}/summary.json")
+    return 0
+
+
 def cmd_params(args) -> int:
     try:
         module = models.get(args.model)
@@ -131,14 +183,39 @@ def parser() -> argparse.ArgumentParser:
     sp.add_argument("--points", type=int, default=9, help="nominal points on the branch (default 9)")
     sp.add_argument("--steps", type=int, default=10, help="steps to walk from the initial condition")
     sp.set_defaults(fn=cmd_reproduce)
+    sp = sub.add_parser("optimize", help="tune gains and physical constants with optax ([optimize] table)")
+    sp.add_argument("config")
+    sp.add_argument("--out", help="output folder (default out/<config>/optimize)")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sp.add_argument("--verify-steps", type=int, default=50,
+                    help="steps walked when re-simulating the final gait from scratch (default 50; 0: none)")
+    sp.set_defaults(fn=cmd_optimize)
+    sp = sub.add_parser("basin", help="basins of attraction: 2-D slices, survival curve ([basin] table)")
+    sp.add_argument("config")
+    sp.add_argument("--out", help="output folder (default out/<config>/basin); rerun to resume")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
+    sp.set_defaults(fn=cmd_basin)
     sp = sub.add_parser("params", help="list a model's parameters, defaults and bounds")
     sp.add_argument("model")
     sp.set_defaults(fn=cmd_params)
     return ap
 
 
+def _compilation_cache():
+    """Keep compiled programs on disk (a 5-domain biped's derivatives take minutes
+    to compile): ``$JAXWALK_CACHE`` (default ``~/.cache/jaxwalk/xla``; empty: off)."""
+    import jax
+
+    path = os.environ.get("JAXWALK_CACHE", str(Path.home() / ".cache" / "jaxwalk" / "xla"))
+    if path and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
+    _compilation_cache()
     try:
         if getattr(args, "steps", None) is not None and args.steps < 1:
             raise ConfigError(f"--steps: must be >= 1, got {args.steps}")

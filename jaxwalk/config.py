@@ -11,6 +11,8 @@ A config names a zoo model and gives (all optional but ``model``)::
     [solver]      # method, rtol, atol, event_tol, max_steps, arm_time, failure_tol
     [simulate]    # steps
     [fixedpoint]  # tol, max_iter
+    [optimize]    # read by `jaxwalk optimize` (jaxwalk.optimize)
+    [basin]       # read by `jaxwalk basin` (jaxwalk.basin)
 
 ``--set key.sub=value`` overrides (``value`` is read as TOML, else as a string).
 Every problem raises :class:`ConfigError` naming the field.
@@ -50,7 +52,9 @@ SECTIONS = {
         "max_iter": ("int", 40, (1, 10_000)),
     },
 }
-TOP = {"model", "description", "options", "params", "initial", "start", *SECTIONS}
+# Tables a command validates itself (jaxwalk.optimize, jaxwalk.basin): kept as given.
+COMMAND_TABLES = ("optimize", "basin")
+TOP = {"model", "description", "options", "params", "initial", "start", "base", *SECTIONS, *COMMAND_TABLES}
 
 
 @functools.cache
@@ -193,6 +197,9 @@ def from_dict(raw: dict) -> Config:
     if "description" in raw and not isinstance(raw["description"], str):
         raise ConfigError("description: expected a string")
     clean = {"model": raw["model"], "options": dict(options), "params": params, "initial": init, **settings}
+    for t in COMMAND_TABLES:
+        if t in raw:
+            clean[t] = _table(t, raw[t])
     if start is not None:
         clean["start"] = {"domain": module.MODEL.domains[start[0]].name, "state": [float(v) for v in start[1]]}
     return Config(
@@ -231,17 +238,47 @@ def apply_set(raw: dict, assignment: str) -> dict:
     return out
 
 
-def load(path, sets: tuple[str, ...] = ()) -> Config:
-    """Read, override and validate a TOML config."""
-    path = Path(path)
+def _read(path: Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"config {str(path)!r}: no such file")
     try:
-        raw = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config {str(path)!r}: not valid TOML ({e})") from None
     except UnicodeDecodeError:
         raise ConfigError(f"config {str(path)!r}: not a text file") from None
+
+
+def _merged(base: dict, top: dict) -> dict:
+    """``base`` overridden by ``top``, key by key inside tables (recursively)."""
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _with_base(path: Path, seen: tuple = ()) -> dict:
+    """The config at ``path`` on top of its ``base = "other.toml"`` (a path relative
+    to it; bases may have bases)."""
+    raw = _read(path)
+    if "base" not in raw:
+        return raw
+    base = raw.pop("base")
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"base: expected a path to a TOML config, got {base!r} (in {str(path)!r})")
+    target = (path.parent / base).resolve()
+    if target in seen or target == path.resolve():
+        raise ConfigError(f"base: {base!r} (in {str(path)!r}) includes itself")
+    if not target.is_file():
+        raise ConfigError(f"base: {base!r} (relative to {str(path)!r}): no such file")
+    return _merged(_with_base(target, seen + (path.resolve(),)), raw)
+
+
+def load(path, sets: tuple[str, ...] = ()) -> Config:
+    """Read, override and validate a TOML config. A top-level ``base = "other.toml"``
+    (relative to the config) is read first; the config's own keys override it, key
+    by key inside tables; then ``sets`` apply."""
+    raw = _with_base(Path(path))
     for s in sets:
         raw = apply_set(raw, s)
     return from_dict(raw)

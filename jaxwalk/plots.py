@@ -59,15 +59,43 @@ def strip(model, p, segments, offsets, path, slope=0.0, frames_per_domain=3, tit
 
 
 def spectrum(eigs, path, title=""):
-    """Eigenvalues of the linearised step map against the unit circle."""
+    """Eigenvalues of the linearised step map against the unit circle; ``eigs`` is
+    one list or ``{label: list}`` (e.g. before and after an optimisation)."""
     fig, ax = plt.subplots(figsize=(4, 4))
     t = np.linspace(0, 2 * np.pi, 200)
     ax.plot(np.cos(t), np.sin(t), color="0.6", lw=1)
-    ax.plot(np.real(eigs), np.imag(eigs), "x", color="C3", ms=8)
+    sets = eigs if isinstance(eigs, dict) else {None: eigs}
+    for i, (label, e) in enumerate(sets.items()):
+        ax.plot(np.real(e), np.imag(e), "xo+"[i % 3], color=f"C{(3 + i) % 10}", ms=8, label=label,
+                mfc="none")
+    if len(sets) > 1:
+        ax.legend(fontsize=8)
     ax.set_aspect("equal")
     ax.set_xlabel("Re")
     ax.set_ylabel("Im")
     ax.set_title(title or "step-map eigenvalues")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def history(history: list, path, title="optimisation history"):
+    """Objective, spectral radius and the tuned parameters (box coordinates) of each
+    accepted iteration of ``jaxwalk optimize``."""
+    acc = [h for h in history if h["accepted"]]
+    it = [h["iteration"] for h in acc]
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axs[0].plot(it, [h["objective"] for h in acc], "o-", ms=3)
+    axs[0].set_ylabel("objective")
+    axs[1].plot(it, [h["spectral_radius"] for h in acc], "o-", ms=3, color="C3")
+    axs[1].axhline(1.0, color="0.5", lw=1, ls="--")
+    axs[1].set_ylabel("spectral radius")
+    for k in acc[0]["params"] if acc else ():
+        axs[2].plot(it, [h["u"][list(acc[0]["params"]).index(k)] for h in acc], label=k)
+    axs[2].set_ylabel("parameter (box units)")
+    axs[2].set_xlabel("iteration")
+    axs[2].legend(fontsize=7, ncol=4)
+    axs[0].set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -201,6 +229,79 @@ def multipliers(model, p, solver, info, path, n=80):
     axu.set_xlabel("time [s]")
     axu.legend(fontsize=7, title="solid: stance ankle, dotted: swing ankle", title_fontsize=7)
     axd.set_title("Fig. 6: domains, multipliers, ankle inputs")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# Outcome colours of basin maps, by name (jaxwalk.batch.OUTCOMES).
+OUTCOME_COLOURS = {
+    "converged": "#2ca02c", "not_converged": "#bcbd22", "fall": "#d62728", "scuff": "#ff7f0e",
+    "contact_pull": "#9467bd", "slip": "#8c564b", "tip": "#e377c2", "hyperextension": "#17becf",
+    "guard_order": "#1f77b4", "time_limit": "#7f7f7f", "solver_failed": "#000000", "nonfinite": "#444444",
+}
+
+
+def basin_slice(xs, ys, outcome, survived, outcome_names, labels, star, steps, path, title=""):
+    """A 2-D basin slice: outcome of each grid state (left; ``outcome (nx, ny)``
+    codes into ``outcome_names``) and steps survived (right), fixed point starred."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    colours = [OUTCOME_COLOURS.get(n, "#aaaaaa") for n in outcome_names]
+    ext = [xs[0], xs[-1], ys[0], ys[-1]]
+    fig, (ax, axs) = plt.subplots(1, 2, figsize=(11, 4.6))
+    ax.imshow(np.asarray(outcome).T, origin="lower", extent=ext, aspect="auto", interpolation="nearest",
+              cmap=ListedColormap(colours), vmin=-0.5, vmax=len(colours) - 0.5)
+    present = sorted(set(np.asarray(outcome).ravel().tolist()))
+    ax.legend(handles=[Patch(color=colours[c], label=outcome_names[c]) for c in present],
+              fontsize=8, loc="upper right")
+    im = axs.imshow(np.asarray(survived).T, origin="lower", extent=ext, aspect="auto",
+                    interpolation="nearest", cmap="viridis", vmin=0, vmax=steps)
+    fig.colorbar(im, ax=axs, label="steps survived")
+    for a in (ax, axs):
+        a.plot(*star, "*", ms=14, mfc="white", mec="k")
+        a.set_xlabel(labels[0])
+        a.set_ylabel(labels[1])
+    ax.set_title("outcome (star: fixed point)", fontsize=9)
+    axs.set_title(f"steps survived (of {steps})", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def survival_curve(radii, counts, outcome_names, path, title=""):
+    """Fraction converged against perturbation radius with its Wilson 95 % band
+    (left) and the share of every outcome (right); ``counts (radii, outcomes)``."""
+    from .basin import wilson
+
+    counts = np.asarray(counts)
+    n = counts.sum(axis=1)
+    frac = counts[:, 0] / n
+    ci = np.array([wilson(int(k), int(m)) for k, m in zip(counts[:, 0], n)])
+    fig, (ax, axs) = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax.fill_between(radii, ci[:, 0], ci[:, 1], color="C2", alpha=0.3, label="Wilson 95 % CI")
+    ax.plot(radii, frac, "o-", color="C2", label="converged")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("perturbation radius (scaled units)")
+    ax.set_ylabel("fraction converged")
+    ax.legend(fontsize=8)
+    bottom = np.zeros(len(radii))
+    for c, name in enumerate(outcome_names):
+        if counts[:, c].any():
+            share = counts[:, c] / n
+            axs.fill_between(radii, bottom, bottom + share, color=OUTCOME_COLOURS.get(name, "#aaaaaa"),
+                             label=name, alpha=0.85, step=None)
+            bottom = bottom + share
+    axs.set_ylim(0, 1)
+    axs.set_xlabel("perturbation radius (scaled units)")
+    axs.set_ylabel("share of outcomes")
+    axs.legend(fontsize=8, loc="lower left")
+    for a in (ax, axs):
+        if len(radii) > 1 and radii.min() > 0 and radii.max() / radii.min() > 20:
+            a.set_xscale("log")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -22,22 +22,8 @@ from .models import knees_feet as kf
 from .simulate import step_jit, trajectory
 
 PAPER_EIG = [0.9147, 0.9147, 0.1306, 0.1306, 1.382e-6, 1.382e-6, 1.104e-6]
-HUMAN = {"stance": 60.0, "double support (each)": 11.0, "heel-off": 40.0, "toe-off": 60.0}
+HUMAN, timing = kf.HUMAN, kf.timing
 X_NAMES = ("th_st", "th_nst", "th_nsc", "th_nsf", "thd_st", "thd_nst", "thd_nsc", "thd_nsf")
-
-
-def timing(durations: dict) -> dict:
-    """The gait cycle of one leg (two steps) in % from its heel-strike (the start
-    of ts): stance = its ts, tl, kl, hl, hs and the other leg's ts, tl."""
-    T = sum(durations.values())
-    ds = durations["ts"] + durations["tl"]
-    return {
-        "stance": 100 * (T + ds) / (2 * T),
-        "double support (each)": 100 * ds / (2 * T),
-        "heel-off": 100 * (ds + durations["kl"] + durations["hl"]) / (2 * T),
-        "toe-off": 100 * (T + ds) / (2 * T),
-        "kl share of the step": 100 * durations["kl"] / T,
-    }
 
 
 def ground_check(model, p, info, solver) -> dict:

@@ -258,6 +258,7 @@ def _dense(domain: Domain, t0, x0, ts, p, solver: Solver):
         saveat=dfx.SaveAt(ts=ts),
         stepsize_controller=dfx.PIDController(rtol=solver.rtol, atol=solver.atol),
         max_steps=solver.max_steps,
+        adjoint=ADJOINTS[solver.adjoint](),
         throw=False,
     )
     return sol.ys

@@ -1,7 +1,7 @@
 """Periodic gaits: fixed points of the step map and their stability.
 
-Newton (``optimistix.Newton``, Jacobian by forward mode through the event solves)
-on ``F(z) = P(z) - z`` in the section's free coordinates; eigenvalues of
+Newton (``optimistix.Newton``, Jacobian by forward mode through the event solves;
+:func:`jaxwalk.analysis.sensitivity.fixed_point`) on ``F(z) = P(z) - z`` in the section's free coordinates; eigenvalues of
 ``dP/dz`` at the fixed point by ``jax.jacfwd``. A gait is *converged* when the
 residual ``|P(z) - z|_inf`` is below ``tol`` and the step itself ends ``ok``.
 """
@@ -10,12 +10,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
 from ..simulate import Solver, step
 from ..status import OK, name
+from .sensitivity import fixed_point
 
 
 class Gait(eqx.Module):
@@ -26,16 +26,7 @@ class Gait(eqx.Module):
     jacobian: Array  # (s, s)
 
 
-@eqx.filter_jit
-def _newton(model, z0, p, solver, tol, max_iter):
-    def F(z, args):  # a failed step is no root: NaN stops Newton there
-        z1, info = step(model, z, p, solver)
-        return jnp.where(info.status == OK, z1 - z, jnp.nan)
-
-    sol = optx.root_find(
-        F, optx.Newton(rtol=tol * 1e-2, atol=tol * 1e-2), z0, max_steps=max_iter, throw=False
-    )
-    return sol.value, sol.stats["num_steps"]
+_fixed_point = eqx.filter_jit(fixed_point)
 
 
 @eqx.filter_jit
@@ -57,7 +48,7 @@ def find_gait(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-
               max_iter: int = 40) -> Gait:
     """Newton from ``z0``. Never raises for a bad guess: read ``status``/``residual``."""
     solver = solver.replace(adjoint="forward")
-    z, iters = _newton(model, jnp.asarray(z0, float), p, solver, tol, max_iter)
+    z, iters = _fixed_point(model, jnp.asarray(z0, float), p, solver, tol, max_iter)
     if not bool(jnp.all(jnp.isfinite(z))):
         z = jnp.asarray(z0, float)
     J, z1, info = linearise(model, z, p, solver)

@@ -2,5 +2,5 @@
 
 from .constraints import Manipulator, Mechanics, multiplier
 from .domain import Domain, Entry, closed_loop, mechanical, split
-from .graph import HybridModel, Section
+from .graph import HybridModel, Measures, Section
 from .impact import ImpactReset, coordinate_map, impact_reset, plastic_impact

@@ -92,6 +92,7 @@ def mechanical(
             "lambda": lam,
             "energy": mechanics.lagrangian.energy(q, qd, p),
             "power": u @ (dyn.B.T @ qd),
+            "joint_power": u * (dyn.B.T @ qd),  # per input: torque x joint rate
         }
         if diagnostics is not None:
             out.update(diagnostics(t, x, entry, p, dyn, u, qdd, lam))

@@ -24,14 +24,29 @@ class Section(eqx.Module):
     project: Callable  # (x, p) -> z
 
 
+class Measures(eqx.Module):
+    """A model's own gait quantities, from the outputs sampled along a step:
+    ``fn(samples, info, p) -> {name: scalar}`` with ``samples = {domain: (ts (n,),
+    outputs of (n, ...))}`` (see :mod:`jaxwalk.analysis.sensitivity`)."""
+
+    docs: dict = eqx.field(static=True)  # {name: description}
+    fn: Callable
+
+    def __call__(self, samples, info, p):
+        return self.fn(samples, info, p)
+
+
 class HybridModel(eqx.Module):
-    """A walker: its cycle of domains, its section, and what plots need."""
+    """A walker: its cycle of domains, its section, and what plots need.
+    ``weight(p)`` (m g, for the cost of transport) and ``measures`` are optional."""
 
     name: str
     domains: tuple[Domain, ...]
     section: Section
     skeleton: Callable  # (domain index, x, p) -> (k, 2) polyline, stance contact at 0
     advance: Callable  # (StepInfo of a step, p) -> (2,) new stance contact - old one
+    weight: Callable | None = None  # p -> total weight m g [N]
+    measures: Measures | None = None
 
     @property
     def domain_names(self) -> tuple[str, ...]:

@@ -103,4 +103,5 @@ MODEL = HybridModel(
     section=Section(("th_st", "thd_st", "thd_sw"), _embed, lambda x, p: x[jnp.array([0, 2, 3])]),
     skeleton=lambda i, x, p: jnp.stack([jnp.zeros(2), _points(x[:2], p)[0], swing_foot(x[:2], p)]),
     advance=lambda info, p: swing_foot(info.x_exit[-1][:2], p),
+    weight=lambda p: jnp.sum(_masses(p)) * p.g,
 )

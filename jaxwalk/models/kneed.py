@@ -140,4 +140,5 @@ MODEL = HybridModel(
     ),
     skeleton=_skeleton,
     advance=lambda info, p: _foot(info.x_exit[-1], p),
+    weight=lambda p: jnp.sum(_masses(p)) * p.g,
 )

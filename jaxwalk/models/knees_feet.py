@@ -73,7 +73,7 @@ from ..control import (
     ScuffingPrevention,
     SpringDamper,
 )
-from ..hybrid import HybridModel, Mechanics, Section, coordinate_map, impact_reset, mechanical
+from ..hybrid import HybridModel, Measures, Mechanics, Section, coordinate_map, impact_reset, mechanical
 from ..hybrid.domain import closed_loop, split
 from ..mechanics import PointMasses, unit
 from ..params import param
@@ -528,6 +528,52 @@ def advance(info, p):
     return heel + jnp.stack([p.r_h + p.r_t, jnp.zeros(())])
 
 
+# ---------------------------------------------------------------- gait measures
+
+HUMAN = {"stance": 60.0, "double support (each)": 11.0, "heel-off": 40.0, "toe-off": 60.0}
+
+
+def timing(durations: dict) -> dict:
+    """The gait cycle of one leg (two steps) in % from its heel-strike (the start
+    of ts): stance = its ts, tl, kl, hl, hs and the other leg's ts, tl. Works on
+    floats and on traced scalars."""
+    T = sum(durations.values())
+    ds = durations["ts"] + durations["tl"]
+    return {
+        "stance": 100 * (T + ds) / (2 * T),
+        "double support (each)": 100 * ds / (2 * T),
+        "heel-off": 100 * (ds + durations["kl"] + durations["hl"]) / (2 * T),
+        "toe-off": 100 * (T + ds) / (2 * T),
+        "kl share of the step": 100 * durations["kl"] / T,
+    }
+
+
+_MEASURES = {
+    "timing_error": "rms difference to the human gait timing of the paper's Fig. 4 [% of the cycle]",
+    "min_normal": "least normal force at a held contact over the step (stance foot, held swing toe) [N]",
+    "max_friction": "largest friction ratio |f_x|/f_y at a held contact over the step",
+    "cop_margin": "least distance of the centre of pressure inside a flat stance foot (kl, hl, tl) [m]",
+}
+
+
+def _measures(S, info, p):
+    t = timing(dict(zip(ORDER, info.durations)))
+    keys = ("stance", "double support (each)", "heel-off")  # toe-off = stance
+    err = jnp.sqrt(sum((t[k] - HUMAN[k]) ** 2 for k in keys) / len(keys))
+    normal = [o["stance_normal"] for _, o in S.values()]
+    normal += [o["swing_toe_normal"] for _, o in S.values() if "swing_toe_normal" in o]
+    friction = [o["stance_friction"] for _, o in S.values()]
+    friction += [o["swing_toe_friction"] for _, o in S.values() if "swing_toe_friction" in o]
+    foot = p.r_h + p.r_t
+    cops = [S[d][1]["stance_cop"] for d in ("kl", "hl", "tl")]
+    return {
+        "timing_error": err,
+        "min_normal": jnp.min(jnp.concatenate(normal)),
+        "max_friction": jnp.max(jnp.concatenate(friction)),
+        "cop_margin": jnp.min(jnp.minimum(jnp.concatenate(cops), foot - jnp.concatenate(cops))),
+    }
+
+
 def build(ground_checks: bool = False) -> HybridModel:
     """The walker. ``ground_checks=True`` adds the failures ``slip`` (friction ratio
     above ``p.mu`` at the stance foot or the held toe) and ``tip`` (centre of
@@ -541,6 +587,8 @@ def build(ground_checks: bool = False) -> HybridModel:
         section=Section(SECTION, _embed, _project),
         skeleton=skeleton,
         advance=advance,
+        weight=lambda p: jnp.sum(_masses(p)) * p.g,
+        measures=Measures(_MEASURES, _measures),
     )
 
 

@@ -1,0 +1,127 @@
+"""A gait as a differentiable function of its parameters.
+
+``fixed_point`` is ``z*(p)`` with ``P(z*, p) = z*``, found by Newton and
+differentiated by the implicit function theorem (``optimistix.ImplicitAdjoint``:
+``dz*/dp = (I - dP/dz)^{-1} dP/dp``, one linear solve, Newton is not unrolled).
+``quantities`` evaluates gait quantities at a section state; composed with
+``fixed_point`` they are functions of ``p`` that ``jax.jacfwd`` differentiates
+(forward mode throughout: the event solves use ``diffrax.ForwardMode``).
+
+Quantities (all scalars; see :data:`QUANTITIES`): ``spectral_radius`` (of
+``dP/dz``, by ``jacfwd``; its derivative comes from JAX's eigenvalue JVP),
+``period``, ``step_length``, ``speed``, ``duration_<d>`` and ``share_<d>`` for
+each domain ``d``, ``cost_of_transport`` (``int sum_j |u_j w_j| dt / (m g L)``
+over the step, trapezoidal on ``samples`` points per domain; ``w = B^T qd`` the
+joint rates) and whatever the model's ``measures`` adds (the biped: human timing
+error and ground-reaction margins).
+"""
+
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array
+
+from ..hybrid.graph import HybridModel
+from ..simulate import Solver, _dense, step
+from ..status import OK
+
+GENERIC = {
+    "spectral_radius": "largest |eigenvalue| of the linearised step map",
+    "period": "step period [s]",
+    "step_length": "distance between successive stance contacts [m]",
+    "speed": "step_length / period [m/s]",
+    "cost_of_transport": "int sum_j |u_j w_j| dt / (m g step_length) over one step",
+}
+
+
+def QUANTITIES(model: HybridModel) -> dict[str, str]:
+    """``{name: description}`` of every quantity ``quantities`` can give for ``model``."""
+    out = dict(GENERIC)
+    for d in model.domain_names:
+        out[f"duration_{d}"] = f"time in domain {d} [s]"
+        out[f"share_{d}"] = f"fraction of the step in domain {d}"
+    if model.measures is not None:
+        out.update(model.measures.docs)
+    if model.weight is None:
+        out.pop("cost_of_transport")
+    return out
+
+
+def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
+                max_iter: int = 40):
+    """``(z* (s,), newton_steps)``: Newton from ``z0`` on ``F(z, p) = P(z, p) - z``;
+    differentiable in ``p`` by the IFT. A failed step is NaN (no root there), so a
+    guess that leaves the gait gives a non-finite or non-converged ``z*``: check it
+    with :func:`jaxwalk.analysis.find_gait`; its derivative is then zero, never NaN.
+
+    Newton runs undifferentiated; a second, zero-step root find at its answer
+    carries the IFT (optimistix differentiates any root find implicitly). Where
+    Newton failed, that second problem is ``z - z_newton`` (finite derivatives),
+    because the IFT's linear solve refuses non-finite operators."""
+    solver = solver.replace(adjoint="forward")
+
+    def F(z, p_):
+        z1, info = step(model, z, p_, solver)
+        return jnp.where(info.status == OK, z1 - z, jnp.nan)
+
+    newton = optx.Newton(rtol=tol * 1e-2, atol=tol * 1e-2)
+    sol = optx.root_find(F, newton, jax.lax.stop_gradient(z0), args=jax.lax.stop_gradient(p),
+                         max_steps=max_iter, throw=False)
+    z = jax.lax.stop_gradient(sol.value)
+    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(z))
+
+    def G(y, args):
+        p_, ok_, z_ = args
+        return jnp.where(ok_, F(y, p_), y - z_)
+
+    implicit = optx.root_find(G, newton, z, args=(p, ok, z), max_steps=0, throw=False,
+                              adjoint=optx.ImplicitAdjoint())
+    return implicit.value, sol.stats["num_steps"]
+
+
+def samples(model: HybridModel, info, p, solver: Solver, n: int):
+    """``{domain: (ts (n,), outputs dict of (n, ...))}`` along the step ``info``
+    (differentiable: dense solves in forward mode)."""
+    out = {}
+    for j, d in enumerate(model.domains[info.first:]):
+        t0, dur = info.t_entry[j], info.durations[j]
+        ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
+        xs = _dense(d, t0, info.x_entry[j], ts, p, solver)
+        entry = d.entry(t0, info.x_entry[j], p)
+        out[d.name] = (ts, jax.vmap(lambda t, x: d.outputs(t, x, entry, p))(ts, xs))
+    return out
+
+
+def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str, ...],
+               n: int = 41) -> tuple[dict[str, Array], dict]:
+    """``({name: scalar}, extra)`` at the section state ``z`` (a fixed point, for
+    gait quantities). Only what ``names`` needs is computed. ``extra`` holds the
+    step's ``status`` and, if the spectral radius was asked for, ``eigenvalues``
+    (complex, unsorted)."""
+    solver = solver.replace(adjoint="forward")
+    known = QUANTITIES(model)
+    for k in names:
+        if k not in known:
+            raise ValueError(f"unknown gait quantity {k!r} for {model.name}; known: {', '.join(known)}")
+    _, info = step(model, z, p, solver)
+    period = jnp.sum(info.durations)
+    length = model.step_length(info, p)
+    q = {"period": period, "step_length": length, "speed": length / period}
+    for d, dur in zip(model.domain_names, info.durations):
+        q[f"duration_{d}"], q[f"share_{d}"] = dur, dur / period
+    extra = {"status": info.status}
+    if "spectral_radius" in names:
+        J = jax.jacfwd(lambda z_: step(model, z_, p, solver)[0])(z)
+        ev = jnp.linalg.eigvals(J)
+        q["spectral_radius"] = jnp.max(jnp.abs(ev))
+        extra["eigenvalues"] = ev
+    sampled = [k for k in names if k not in q]
+    if sampled:
+        S = samples(model, info, p, solver, n)
+        if "cost_of_transport" in names:
+            work = sum(jnp.trapezoid(jnp.sum(jnp.abs(o["joint_power"]), axis=-1), ts)
+                       for ts, o in S.values())
+            q["cost_of_transport"] = work / (model.weight(p) * length)
+        if model.measures is not None and any(k in model.measures.docs for k in names):
+            q.update(model.measures(S, info, p))
+    return {k: q[k] for k in names}, extra

@@ -1,0 +1,404 @@
+"""Basins of attraction of a gait: 2-D slices and a sampled survival curve.
+
+The ``[basin]`` table of a config (validated by :func:`spec`)::
+
+    [basin]
+    steps = 60          # K: steps walked from each state
+    tol = 1e-6          # converged: |z_K - z*|_inf < tol (see jaxwalk.batch)
+    chunk = 1024        # states per chunk: the unit of work saved (and resumed)
+    batch = 128         # lanes per batched call (a multiple of the device count)
+    [[basin.slices]]    # any number: a grid over two section coordinates,
+    coords = ["th_st", "thd_st"]   # the others held at the fixed point
+    resolution = 100    # or [nx, ny]
+    half_widths = [0.1, 1.0]       # the grid spans z* +- half_widths
+    [basin.survival]    # perturbations in all coordinates, by radius
+    radii = [0.01, 0.03, 0.1]
+    samples = 2000      # per radius
+    distribution = "ball"          # ball | sphere | cube (uniform in / on it)
+    scale = { th_st = 0.1 }        # per coordinate (default 1): z = z* + r scale u
+    seed = 0
+
+All states (every slice's grid, then every radius's samples, in that order) are
+one array ``states (N, s)``, run in chunks by :func:`jaxwalk.batch.run_chunks`.
+Each chunk's results go to ``DIR/chunks/chunk_NNNNNN.npz`` (written to a
+temporary file, then ``os.replace``d) as soon as it is done, so a run killed at
+any moment and restarted resumes; a chunk is a function of its own states
+alone, so the final arrays are bitwise those of an uninterrupted run.
+``DIR/chunks/manifest.json`` holds a hash of the config and the states: a
+changed config is refused. With several processes (``jax.distributed``), process
+``k`` of ``P`` runs chunks ``i = k mod P`` on its local devices and process 0
+writes the outputs.
+"""
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
+from .batch import OUTCOMES, Result, check_batch, run_chunks
+from .config import Config, ConfigError
+from .progress import Progress
+
+DISTRIBUTIONS = ("ball", "sphere", "cube")
+ARRAYS = ("outcome", "survived", "failed_step", "z")  # fields of a chunk file
+
+
+@dataclass(frozen=True)
+class Slice:
+    coords: tuple[int, int]  # indices into the section coordinates
+    resolution: tuple[int, int]
+    half_widths: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Survival:
+    radii: tuple[float, ...]
+    samples: int
+    distribution: str
+    scale: tuple[float, ...]  # (s,)
+    seed: int
+
+
+@dataclass(frozen=True)
+class Spec:
+    steps: int
+    tol: float
+    chunk: int
+    batch: int
+    slices: tuple[Slice, ...]
+    survival: Survival | None
+
+
+# ---- validation ---------------------------------------------------------------------------
+
+def _num(where, v, kind="float", lo=None, hi=None, open_lo=True):
+    ok = (isinstance(v, int) if kind == "int" else isinstance(v, (int, float))) and not isinstance(v, bool)
+    if not ok or not math.isfinite(v):
+        raise ConfigError(f"{where}: expected {'an integer' if kind == 'int' else 'a finite number'}, got {v!r}")
+    if lo is not None and (v <= lo if open_lo else v < lo) or hi is not None and v > hi:
+        lo_s = "-inf" if lo is None else lo
+        raise ConfigError(f"{where}: must be in {'(' if open_lo else '['}{lo_s}, {hi if hi is not None else 'inf'}], got {v}")
+    return v
+
+
+def _keys(where, table, allowed):
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {table!r}")
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise ConfigError(f"{where}.{extra[0]}: unknown key (allowed: {', '.join(allowed)})")
+
+
+def _pair(where, v, kind, **rng):
+    if kind == "int" and isinstance(v, int) and not isinstance(v, bool):
+        v = [v, v]
+    if not isinstance(v, list) or len(v) != 2:
+        raise ConfigError(f"{where}: expected a list of 2 {'integers' if kind == 'int' else 'numbers'}, got {v!r}")
+    return tuple(_num(f"{where}[{i}]", x, kind, **rng) for i, x in enumerate(v))
+
+
+def _slice(where, t, names) -> Slice:
+    _keys(where, t, ("coords", "resolution", "half_widths"))
+    for k in ("coords", "resolution", "half_widths"):
+        if k not in t:
+            raise ConfigError(f"{where}.{k}: missing")
+    c = t["coords"]
+    if not isinstance(c, list) or len(c) != 2 or c[0] == c[1] or any(x not in names for x in c):
+        raise ConfigError(f"{where}.coords: expected 2 different section coordinates of {', '.join(names)}, got {c!r}")
+    res = _pair(f"{where}.resolution", t["resolution"], "int", lo=2, hi=4000, open_lo=False)
+    hw = _pair(f"{where}.half_widths", t["half_widths"], "float", lo=0.0)
+    return Slice((names.index(c[0]), names.index(c[1])), res, hw)
+
+
+def _survival(t, names) -> Survival:
+    _keys("basin.survival", t, ("radii", "samples", "distribution", "scale", "seed"))
+    radii = t.get("radii")
+    if not isinstance(radii, list) or not radii:
+        raise ConfigError(f"basin.survival.radii: expected a non-empty list of positive numbers, got {radii!r}")
+    radii = tuple(float(_num(f"basin.survival.radii[{i}]", r, lo=0.0)) for i, r in enumerate(radii))
+    samples = _num("basin.survival.samples", t.get("samples", 1000), "int", lo=1, hi=10_000_000, open_lo=False)
+    dist = t.get("distribution", "ball")
+    if dist not in DISTRIBUTIONS:
+        raise ConfigError(f"basin.survival.distribution: must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+    scale = t.get("scale", {})
+    _keys("basin.survival.scale", scale, names)
+    scale = tuple(float(_num(f"basin.survival.scale.{n}", scale.get(n, 1.0), lo=0.0)) for n in names)
+    seed = _num("basin.survival.seed", t.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
+    return Survival(radii, samples, dist, scale, seed)
+
+
+def spec(cfg: Config) -> Spec:
+    """The validated ``[basin]`` table of ``cfg`` (one-line ``ConfigError``s)."""
+    if "basin" not in cfg.raw:
+        raise ConfigError("basin: the config has no [basin] table")
+    t = cfg.raw["basin"]
+    _keys("basin", t, ("steps", "tol", "chunk", "batch", "slices", "survival"))
+    names = cfg.model.section.coordinates
+    steps = _num("basin.steps", t.get("steps", 50), "int", lo=1, hi=100_000, open_lo=False)
+    tol = float(_num("basin.tol", t.get("tol", 1e-6), lo=0.0, hi=1.0))
+    chunk = _num("basin.chunk", t.get("chunk", 1024), "int", lo=1, hi=10_000_000, open_lo=False)
+    batch = _num("basin.batch", t.get("batch", 128), "int", lo=2, hi=100_000, open_lo=False)
+    slices = t.get("slices", [])
+    if not isinstance(slices, list):
+        raise ConfigError(f"basin.slices: expected a list of tables ([[basin.slices]]), got {slices!r}")
+    slices = tuple(_slice(f"basin.slices[{i}]", s, names) for i, s in enumerate(slices))
+    survival = _survival(t["survival"], names) if "survival" in t else None
+    if not slices and survival is None:
+        raise ConfigError("basin: nothing to do (give [[basin.slices]] and/or [basin.survival])")
+    return Spec(steps, tol, chunk, batch, slices, survival)
+
+
+# ---- the states ---------------------------------------------------------------------------
+
+def slice_grid(sl: Slice, z_star) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(xs (nx,), ys (ny,), states (nx * ny, s))``, ``states`` in ``ij`` order
+    (``states.reshape(nx, ny, s)[a, b]`` is at ``xs[a], ys[b]``)."""
+    z_star = np.asarray(z_star, float)
+    (i, j), (nx, ny), (hx, hy) = sl.coords, sl.resolution, sl.half_widths
+    xs = z_star[i] + np.linspace(-hx, hx, nx)
+    ys = z_star[j] + np.linspace(-hy, hy, ny)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    states = np.tile(z_star, (nx * ny, 1))
+    states[:, i], states[:, j] = X.ravel(), Y.ravel()
+    return xs, ys, states
+
+
+def unit_samples(sv: Survival, s: int) -> np.ndarray:
+    """``(samples, s)`` points uniform in the unit ball, on the unit sphere or in
+    the cube ``[-1, 1]^s``; the same points serve every radius (common random
+    numbers: the curve's shape is not sampling noise)."""
+    rng = np.random.default_rng(sv.seed)
+    if sv.distribution == "cube":
+        return rng.uniform(-1.0, 1.0, (sv.samples, s))
+    g = rng.standard_normal((sv.samples, s))
+    u = g / np.linalg.norm(g, axis=1, keepdims=True)
+    return u if sv.distribution == "sphere" else u * rng.random((sv.samples, 1)) ** (1.0 / s)
+
+
+def states(sp: Spec, z_star) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """All states ``(N, s)``, their group ``(N,)`` and the group names
+    (``slice_<k>`` per slice, then ``radius_<k>`` per radius)."""
+    z_star = np.asarray(z_star, float)
+    parts, names = [], []
+    for k, sl in enumerate(sp.slices):
+        parts.append(slice_grid(sl, z_star)[2])
+        names.append(f"slice_{k}")
+    if sp.survival is not None:
+        u = unit_samples(sp.survival, z_star.shape[0]) * np.asarray(sp.survival.scale)
+        for k, r in enumerate(sp.survival.radii):
+            parts.append(z_star + r * u)
+            names.append(f"radius_{k}")
+    group = np.concatenate([np.full(len(a), g, np.int32) for g, a in enumerate(parts)])
+    return np.concatenate(parts), group, names
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval (95 % by default) of a binomial proportion ``k / n``."""
+    if n == 0:
+        return 0.0, 1.0
+    f, z2 = k / n, z * z
+    centre = (f + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(f * (1 - f) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+# ---- chunk store ----------------------------------------------------------------------------
+
+class Store:
+    """``DIR/chunks``: one ``.npz`` per chunk, written atomically, and a manifest
+    with the run's hash (a different hash is refused)."""
+
+    def __init__(self, out: Path, digest: str, n_chunks: int):
+        self.dir, self.digest, self.n_chunks = Path(out) / "chunks", digest, n_chunks
+        self.dir.mkdir(parents=True, exist_ok=True)
+        man = self.dir / "manifest.json"
+        if man.exists():
+            old = json.loads(man.read_text()).get("hash")
+            if old != digest:
+                raise ConfigError(f"basin: {self.dir} holds chunks of another config or fixed point "
+                                  f"(hash {str(old)[:12]} != {digest[:12]}); use another --out or delete it")
+        elif any(self.dir.glob("chunk_*.npz")):
+            raise ConfigError(f"basin: {self.dir} holds chunks but no manifest; use another --out or delete it")
+        else:
+            _atomic(man, lambda f: f.write(json.dumps({"hash": digest, "n_chunks": n_chunks}).encode()))
+
+    def path(self, i: int) -> Path:
+        return self.dir / f"chunk_{i:06d}.npz"
+
+    def load(self, i: int) -> Result | None:
+        try:
+            with np.load(self.path(i)) as f:
+                return Result(*(f[k] for k in ARRAYS))
+        except (OSError, ValueError, KeyError):
+            return None
+
+    def save(self, i: int, r: Result):
+        _atomic(self.path(i), lambda f: np.savez(f, **{k: getattr(r, k) for k in ARRAYS}))
+
+    def missing(self) -> list[int]:
+        return [i for i in range(self.n_chunks) if not self.path(i).exists()]
+
+
+def _atomic(path: Path, write):
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
+    """Hash of the validated config (but ``basin.batch``, which changes no result,
+    so that a run may resume on another number of devices), the fixed point and
+    every state."""
+    raw = {**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}
+    h = hashlib.sha256(json.dumps(raw, sort_keys=True).encode())
+    h.update(np.ascontiguousarray(z_star, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(zs, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+# ---- the run --------------------------------------------------------------------------------
+
+def gait_of(cfg: Config):
+    """The fixed point from ``cfg.initial`` (``ConfigError`` if Newton finds none)."""
+    fp = cfg.settings["fixedpoint"]
+    g = find_gait(cfg.model, cfg.initial, cfg.params, cfg.solver, fp["tol"], fp["max_iter"])
+    status = gait_status(g, fp["tol"])
+    if status != "converged":
+        raise ConfigError(f"initial: Newton from [initial] found no gait ({status}, residual "
+                          f"{float(g.residual):.3g}); give a better guess")
+    return g
+
+
+def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=None) -> dict | None:
+    """Run (or resume) the basin study of ``cfg`` into ``out``. Returns the summary
+    once every chunk is done (and writes ``basin.npz``, ``summary.json`` and the
+    pictures), ``None`` if ``max_chunks`` new chunks were run and some remain."""
+    from . import plots
+
+    t_start = time.time()
+    sp = spec(cfg)
+    devices = tuple(devices if devices is not None else jax.local_devices())
+    try:
+        check_batch(sp.batch, len(devices))
+    except ValueError as e:
+        raise ConfigError(f"basin.batch: {e}") from None
+    out = Path(out)
+    gait = gait_of(cfg)
+    z_star = np.asarray(gait.z)
+    zs, group, group_names = states(sp, z_star)
+    n_chunks = -(-len(zs) // sp.chunk)
+    store = Store(out, digest(cfg, zs, z_star), n_chunks)
+    todo = [i for i in store.missing() if i % jax.process_count() == jax.process_index()]
+    if max_chunks is not None:
+        todo = todo[:max_chunks]
+    bar = Progress(n_chunks, unit="chunk", label="basin", done=n_chunks - len(store.missing()),
+                   scale=sp.chunk, rate_unit="IC/s", stream=stream)
+    t_run, first, ics = time.time(), None, 0
+    for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
+                           sp.chunk, sp.batch, devices=devices, which=todo):
+        store.save(i, r)
+        first, ics = first or time.time() - t_run, ics + len(r.outcome)
+        bar.update(1)
+    bar.close()
+    run_s = time.time() - t_run
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("jaxwalk-basin")
+        if jax.process_index() != 0:
+            return None
+    if store.missing():
+        return None
+    parts = [store.load(i) for i in range(n_chunks)]
+    res = Result(*(np.concatenate([getattr(r, k) for r in parts]) for k in ARRAYS))
+    timing = {"wall_time_s": time.time() - t_start, "chunks_run": len(todo), "run_s": run_s,
+              "first_chunk_s": first, "ics_per_s": ics / run_s if todo else None}
+    summary = summarize(cfg, sp, gait, zs, group, group_names, res, timing, len(devices))
+    arrays = {"states": zs, "outcome": res.outcome, "survived": res.survived,
+              "failed_step": res.failed_step, "final_state": res.z, "group": group,
+              "group_names": np.array(group_names), "outcome_names": np.array(OUTCOMES),
+              "coordinates": np.array(cfg.model.section.coordinates), "z_star": z_star}
+    _atomic(out / "basin.npz", lambda f: np.savez(f, **arrays))
+    summary["files"] = ["basin.npz", "summary.json"] + plots_of(cfg, sp, z_star, res, out, plots)
+    _atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    return summary
+
+
+def _counts(outcome) -> dict:
+    c = np.bincount(np.asarray(outcome, int), minlength=len(OUTCOMES))
+    return {n: int(k) for n, k in zip(OUTCOMES, c)}
+
+
+def _share(outcome) -> dict:
+    n, k = len(outcome), int(np.sum(np.asarray(outcome) == 0))
+    lo, hi = wilson(k, n)
+    return {"n": n, "outcomes": _counts(outcome), "converged": k,
+            "fraction_converged": k / n if n else None, "ci95": [lo, hi]}
+
+
+def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> dict:
+    """``summary.json`` content: totals, per slice, per radius (Wilson 95 % CIs)."""
+    names = list(cfg.model.section.coordinates)
+    ev = eigenvalues(gait.jacobian)
+    fail = res.outcome >= 2
+    s = {
+        **_share(res.outcome),
+        "steps": sp.steps, "tol": sp.tol, "chunk": sp.chunk, "batch": sp.batch, "devices": n_devices,
+        "coordinates": names,
+        "fixed_point": {"state": [float(v) for v in gait.z], "residual": float(gait.residual),
+                        "eigenvalue_magnitudes": [float(abs(e)) for e in ev],
+                        "spectral_radius": float(np.max(np.abs(ev)))},
+        "failed_step": {"median": float(np.median(res.failed_step[fail])) if fail.any() else None,
+                        "max": int(res.failed_step[fail].max()) if fail.any() else None},
+        "slices": [], **timing, "config": cfg.raw,
+    }
+    for k, sl in enumerate(sp.slices):
+        sel = group == group_names.index(f"slice_{k}")
+        s["slices"].append({"coords": [names[i] for i in sl.coords], "resolution": list(sl.resolution),
+                            "half_widths": list(sl.half_widths), **_share(res.outcome[sel])})
+    if sp.survival is not None:
+        sv = sp.survival
+        s["survival"] = {"distribution": sv.distribution, "samples": sv.samples, "seed": sv.seed,
+                         "scale": dict(zip(names, sv.scale)), "radii": []}
+        for k, r in enumerate(sv.radii):
+            sel = group == group_names.index(f"radius_{k}")
+            s["survival"]["radii"].append({"radius": r, **_share(res.outcome[sel])})
+    return s
+
+
+def plots_of(cfg, sp, z_star, res, out: Path, plots) -> list[str]:
+    """Slice maps and the survival curve; returns the file names."""
+    names, files = cfg.model.section.coordinates, []
+    offset = 0
+    for k, sl in enumerate(sp.slices):
+        xs, ys, _ = slice_grid(sl, z_star)
+        n = len(xs) * len(ys)
+        sel = slice(offset, offset + n)
+        offset += n
+        f = f"slice_{k}_{names[sl.coords[0]]}_{names[sl.coords[1]]}.png"
+        plots.basin_slice(xs, ys, res.outcome[sel].reshape(len(xs), len(ys)),
+                          res.survived[sel].reshape(len(xs), len(ys)), OUTCOMES,
+                          [names[i] for i in sl.coords], z_star[list(sl.coords)], sp.steps, out / f,
+                          title=f"{cfg.model.name}: basin slice, {sp.steps} steps, tol {sp.tol:g}")
+        files.append(f)
+    if sp.survival is not None:
+        rows = []
+        for r in sp.survival.radii:
+            sel = res.outcome[offset: offset + sp.survival.samples]
+            offset += sp.survival.samples
+            rows.append(np.bincount(sel.astype(int), minlength=len(OUTCOMES)))
+        plots.survival_curve(np.array(sp.survival.radii), np.array(rows), OUTCOMES, out / "survival.png",
+                             title=f"{cfg.model.name}: {sp.survival.samples} samples per radius "
+                                   f"({sp.survival.distribution}), {sp.steps} steps")
+        files.append("survival.png")
+    return files

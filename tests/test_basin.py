@@ -1,0 +1,249 @@
+"""Batched stepping and basin maps: outcomes, bitwise reproducibility (chunking,
+devices, resumption), the `jaxwalk basin` command and its config."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import TIGHT, gait
+
+import jaxwalk as jw
+from jaxwalk.basin import wilson
+from jaxwalk.batch import OUTCOME, run_batch
+from jaxwalk.cli import main
+from jaxwalk.config import ConfigError, load
+
+ROOT = Path(__file__).resolve().parents[1]
+BATCH = 8  # one compiled shape for the whole file (the CLI config uses it too)
+FIELDS = ("outcome", "survived", "failed_step", "z")
+
+CONFIG = f"""
+base = "{ROOT / 'configs' / 'compass.toml'}"
+[solver]
+rtol = 1e-12
+atol = 1e-13
+[basin]
+steps = 12
+tol = 1e-4
+chunk = 20
+batch = {BATCH}
+[[basin.slices]]
+coords = ["th_st", "thd_st"]
+resolution = [6, 5]
+half_widths = [0.1, 0.6]
+[basin.survival]
+radii = [0.01, 0.3]
+samples = 8
+scale = {{ th_st = 0.1, thd_st = 0.5, thd_sw = 1.0 }}
+seed = 1
+"""
+
+
+def _mixed(n=24, seed=0):
+    """The compass fixed point and ``n`` states around it, some converging, some falling."""
+    m, p, g = gait("compass")
+    rng = np.random.default_rng(seed)
+    zs = np.asarray(g.z) + rng.uniform(-1, 1, (n, 3)) * np.array([0.05, 0.4, 0.4])
+    return m, p, np.asarray(g.z), zs
+
+
+def _equal(a, b):
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in FIELDS)
+
+
+def test_fixed_point_converges_far_state_falls_at_step_one_nan_is_nonfinite():
+    m, p, z_star, _ = _mixed()
+    zs = np.stack([z_star, z_star * [1, 0, 1] + [0, 0.2, 0], z_star + 0.02, z_star * np.nan])
+    r = run_batch(m.MODEL, zs, p, TIGHT, 12, z_star, 1e-4, batch=BATCH)
+    assert r.outcome[0] == OUTCOME["converged"] and r.survived[0] == 12 and r.failed_step[0] == -1
+    assert r.outcome[1] == OUTCOME["fall"] and r.survived[1] == 0 and r.failed_step[1] == 1
+    np.testing.assert_array_equal(r.z[1], zs[1])  # a failed lane keeps its last state
+    assert r.outcome[3] == OUTCOME["nonfinite"] and r.failed_step[3] == 1
+    # one step from a perturbed state: alive, but not yet at the gait
+    r1 = run_batch(m.MODEL, zs[2:3], p, TIGHT, 1, z_star, 1e-4, batch=BATCH)
+    assert r1.outcome[0] == OUTCOME["not_converged"] and r1.survived[0] == 1
+
+
+def test_batched_walks_equal_jaxwalk_step_bitwise_batched_and_to_ulps_unbatched():
+    m, p, z_star, zs = _mixed(8)
+    K = 6
+    r = run_batch(m.MODEL, zs, p, TIGHT, K, z_star, 1e-4, chunk=8, batch=BATCH)
+    vstep = jax.jit(jax.vmap(lambda z: jw.step(m.MODEL, z, p, TIGHT)))
+    z, alive, survived = jnp.asarray(zs), np.ones(8, bool), np.zeros(8, int)
+    for _ in range(K):  # the public step, batched: fallen lanes keep their state
+        z1, info = vstep(z)
+        ok = np.asarray(info.status) == 0
+        z = jnp.where((alive & ok)[:, None], z1, z)
+        survived += alive & ok
+        alive &= ok
+    np.testing.assert_array_equal(r.z, np.asarray(z))
+    np.testing.assert_array_equal(r.survived, survived)
+    assert 0 < alive.sum() < 8
+    for i in range(8):  # one state at a time: same outcome and steps, states to a few ulps
+        z, k, status = jnp.asarray(zs[i]), 0, 0
+        while k < K:
+            z1, info = jw.simulate.step_jit(m.MODEL, z, p, TIGHT)
+            status = int(info.status)
+            if status:
+                break
+            z, k = z1, k + 1
+        assert r.survived[i] == k and (r.failed_step[i] == -1) == (status == 0)
+        if status:
+            assert r.outcome[i] == OUTCOME[jw.STATUSES[status]]
+        np.testing.assert_allclose(r.z[i], np.asarray(z), rtol=0, atol=1e-12)
+
+
+def test_results_are_bitwise_equal_for_other_chunk_sizes_and_rounds():
+    """Chunks of 30 and of 7 states (other lanes share each batch call). The
+    compiled batch shape itself differs in the two-device test (4 lanes a device)."""
+    m, p, z_star, zs = _mixed(30, seed=3)
+    a = run_batch(m.MODEL, zs, p, TIGHT, 10, z_star, 1e-4, chunk=30, batch=BATCH, rounds=4)
+    b = run_batch(m.MODEL, zs, p, TIGHT, 10, z_star, 1e-4, chunk=7, batch=BATCH, rounds=3)
+    assert len(set(a.outcome.tolist())) > 1
+    assert _equal(a, b)
+
+
+def test_two_devices_give_the_same_bits_as_one(tmp_path):
+    m, p, z_star, zs = _mixed(20, seed=4)
+    one = run_batch(m.MODEL, zs, p, TIGHT, 10, z_star, 1e-4, chunk=20, batch=BATCH)
+    np.savez(tmp_path / "in.npz", zs=zs, z_star=z_star)
+    script = f"""
+import jax, numpy as np, jaxwalk as jw
+from jaxwalk.models import compass
+from jaxwalk.batch import run_batch
+assert len(jax.local_devices()) == 2
+d = np.load({str(tmp_path / 'in.npz')!r})
+r = run_batch(compass.MODEL, d["zs"], compass.Params(), jw.Solver(rtol=1e-12, atol=1e-13), 10,
+              d["z_star"], 1e-4, chunk=20, batch={BATCH})
+np.savez({str(tmp_path / 'out.npz')!r}, **{{f: getattr(r, f) for f in {FIELDS!r}}})
+"""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    subprocess.run([sys.executable, "-c", script], check=True, env=env, cwd=ROOT, timeout=300)
+    two = np.load(tmp_path / "out.npz")
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(one, f), two[f])
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("basin")
+    (d / "basin.toml").write_text(CONFIG)
+    assert main(["basin", str(d / "basin.toml"), "--out", str(d / "full")]) == 0
+    return d
+
+
+def _arrays(out):
+    with np.load(out / "basin.npz") as f:
+        return {k: f[k] for k in f.files}
+
+
+def test_cli_writes_summary_arrays_and_pictures(cli_run):
+    out = cli_run / "full"
+    s = json.loads((out / "summary.json").read_text())
+    n = 6 * 5 + 2 * 8
+    assert s["n"] == n and sum(s["outcomes"].values()) == n
+    assert s["fraction_converged"] == s["outcomes"]["converged"] / n
+    assert s["outcomes"]["converged"] > 0 and s["outcomes"]["fall"] > 0
+    (sl,) = s["slices"]
+    assert sl["coords"] == ["th_st", "thd_st"] and sl["n"] == 30 and len(sl["ci95"]) == 2
+    small, large = s["survival"]["radii"]
+    assert small["n"] == 8 and small["fraction_converged"] >= large["fraction_converged"]
+    assert small["ci95"][0] <= small["fraction_converged"] <= small["ci95"][1]
+    assert s["fixed_point"]["spectral_radius"] < 1
+    a = _arrays(out)
+    assert a["states"].shape == (n, 3) and a["outcome"].shape == (n,)
+    assert list(a["outcome_names"][a["outcome"][a["survived"] < 12]]) == ["fall"] * int((a["survived"] < 12).sum())
+    np.testing.assert_array_equal(a["states"][:30, 2], np.full(30, a["z_star"][2]))  # slice: thd_sw held
+    assert np.all(np.abs(a["states"][30:38] - a["z_star"]) <= 0.01 * np.array([0.1, 0.5, 1.0]))
+    for f in s["files"]:
+        assert (out / f).stat().st_size > 1000
+
+
+def test_wilson_interval_matches_scipy():
+    from scipy.stats import binomtest
+
+    for k, n in ((0, 8), (3, 8), (8, 8), (517, 1000)):
+        ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+        np.testing.assert_allclose(wilson(k, n), (ci.low, ci.high), atol=1e-12)
+
+
+def test_interrupted_and_resumed_run_ends_with_the_same_arrays(cli_run):
+    cfg, ref = str(cli_run / "basin.toml"), _arrays(cli_run / "full")
+    out = cli_run / "resumed"
+    assert main(["basin", cfg, "--out", str(out), "--max-chunks", "1"]) == 0
+    assert not (out / "summary.json").exists() and len(list((out / "chunks").glob("chunk_*.npz"))) == 1
+    (out / "chunks" / ".chunk_000001.npz.999.tmp").write_bytes(b"killed mid-write")
+    assert main(["basin", cfg, "--out", str(out)]) == 0
+    got = _arrays(out)
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+    # lose chunks of a finished run: the rerun recomputes exactly those
+    for i in (0, 2):
+        (out / "chunks" / f"chunk_{i:06d}.npz").unlink()
+    assert main(["basin", cfg, "--out", str(out)]) == 0
+    got = _arrays(out)
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+
+
+def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):
+    out = cli_run / "changed"
+    shutil.copytree(cli_run / "full" / "chunks", out / "chunks")
+    assert main(["basin", str(cli_run / "basin.toml"), "--out", str(out), "--set", "basin.tol=1e-3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "another config" in err
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("basin.steps", "0", "basin.steps: must be in [1"),
+    ("basin.tol", "'small'", "basin.tol: expected a finite number"),
+    ("basin.batch", "1", "basin.batch: must be in [2"),
+    ("basin.colour", "1", "basin.colour: unknown key"),
+    ("basin.slices", '[{coords = ["th_st", "knee"], resolution = 4, half_widths = [0.1, 0.1]}]',
+     "basin.slices[0].coords: expected 2 different section coordinates"),
+    ("basin.slices", '[{coords = ["th_st", "thd_st"], resolution = 4, half_widths = [0.1, -1]}]',
+     "basin.slices[0].half_widths[1]: must be in (0.0"),
+    ("basin.survival.distribution", "'normal'", "basin.survival.distribution: must be one of ball"),
+    ("basin.survival.scale.knee", "1.0", "basin.survival.scale.knee: unknown key"),
+    ("basin.survival.radii", "[]", "basin.survival.radii: expected a non-empty list"),
+])
+def test_a_bad_basin_field_exits_2_with_one_line_naming_it(tmp_path, capsys, key, value, message):
+    (tmp_path / "b.toml").write_text(CONFIG)
+    assert main(["basin", str(tmp_path / "b.toml"), "--out", str(tmp_path), "--set", f"{key}={value}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+
+
+def test_base_config_is_read_first_and_overridden_key_by_key(tmp_path):
+    (tmp_path / "top.toml").write_text(f'base = "{ROOT / "configs" / "compass.toml"}"\n[params]\nslope = 0.04\n')
+    cfg = load(tmp_path / "top.toml")
+    assert cfg.raw["params"]["slope"] == 0.04 and cfg.raw["params"]["hip_mass"] == 10.0
+    assert cfg.settings["simulate"]["steps"] == 10
+    (tmp_path / "bad.toml").write_text('base = "missing.toml"\n')
+    with pytest.raises(ConfigError, match="base: 'missing.toml'"):
+        load(tmp_path / "bad.toml")
+    (tmp_path / "loop.toml").write_text('base = "loop.toml"\n')
+    with pytest.raises(ConfigError, match="includes itself"):
+        load(tmp_path / "loop.toml")
+
+
+def test_shipped_basin_configs_are_valid(tmp_path):
+    """basin_compass.toml as is; basin_paper.toml's [basin] on the paper's biped
+    (its base, paper.toml, comes from the gait-design work)."""
+    from jaxwalk.basin import spec
+
+    assert spec(load(ROOT / "configs" / "basin_compass.toml")).slices[0].resolution == (100, 100)
+    paper = ROOT / "configs" / "paper.toml"
+    if paper.exists():
+        sp = spec(load(ROOT / "configs" / "basin_paper.toml"))
+    else:
+        text = (ROOT / "configs" / "basin_paper.toml").read_text()
+        check = tmp_path / "basin_paper.toml"
+        check.write_text(text.replace('"paper.toml"', f'"{ROOT / "configs" / "paper_original.toml"}"'))
+        sp = spec(load(check))
+    assert sp.survival is not None and len(sp.survival.scale) == 7

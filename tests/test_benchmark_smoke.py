@@ -1,0 +1,48 @@
+"""Smoke test of experiments/benchmarks/throughput.py on the compass gait: its SciPy
+step map (solve_ivp + terminal events + resets) agrees with jaxwalk's batched one,
+failures included, and the ratio line has the advertised format."""
+
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jaxwalk as jw
+from jaxwalk.status import CODE, OK
+
+pytest.importorskip("scipy")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tp():
+    spec = importlib.util.spec_from_file_location(
+        "bench_throughput", ROOT / "experiments" / "benchmarks" / "throughput.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_scipy_and_batched_jax_step_maps_agree(tp):
+    solver = jw.Solver()
+    model, p, z = tp.compass_setup(solver, z=tp.COMPASS_Z)
+    zs = np.concatenate([np.asarray(tp.perturbed(z, 2, 0.01)), np.asarray(z)[None] + [0.0, -0.8, 0.0]])
+    jx = tp.jax_throughput(model, p, solver, zs, repeats=1)
+    sp = tp.scipy_throughput(tp.ScipyStep(model, p, solver), zs)
+
+    assert list(jx["_status"]) == [OK, OK, CODE["fall"]]
+    ag = tp.agreement(sp, jx)
+    assert ag["agree"], ag
+    assert ag["status_equal"] == 3 and ag["max_abs_diff"] < tp.AGREE_TOL
+    # the first state is the fixed point: both step maps return it
+    assert np.max(np.abs(jx["_z1"][0] - np.asarray(z))) < 1e-8
+    assert np.max(np.abs(sp["_z1"][0] - np.asarray(z))) < 1e-8
+    assert sp["rhs_calls"] > 0 and sp["nfev_mean"] > 0
+
+    ratio = jx["steps_per_s"] / sp["steps_per_s"]
+    line = tp.ratio_line(ratio)
+    assert re.fullmatch(r"ratio_vs_scipy: \d+\.\d", line), line
+    assert float(line.split(": ")[1]) == pytest.approx(ratio, abs=0.05)
