@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from .analysis.fixedpoint import linearise
 from .analysis.sensitivity import QUANTITIES, fixed_point, quantities
 from .config import ConfigError
 from .params import replace, specs
@@ -53,10 +54,13 @@ class Problem:
     max_halvings: int
     accept_tol: float  # residual a trial fixed point must reach
     samples: int  # points per domain for sampled quantities
+    spectral_derivative: str = "exact"  # or "central" (see evaluate)
 
     def to_u(self, p) -> jnp.ndarray:
+        """Box coordinates of ``p``'s tuned values (0 for a frozen ``[v, v]``)."""
         lo, hi = jnp.array(self.lo), jnp.array(self.hi)
-        return (jnp.stack([getattr(p, k) for k in self.names]) - lo) / (hi - lo)
+        x = jnp.stack([getattr(p, k) for k in self.names])
+        return jnp.where(hi > lo, (x - lo) / jnp.where(hi > lo, hi - lo, 1.0), 0.0)
 
     def params(self, p0, u):
         x = jnp.array(self.lo) + u * (jnp.array(self.hi) - jnp.array(self.lo))
@@ -78,13 +82,19 @@ def _float(where, v, lo=-math.inf, hi=math.inf):
     return float(v)
 
 
+def _choice(where, v, options):
+    if v not in options:
+        raise ConfigError(f"{where}: one of {', '.join(options)}, got {v!r}")
+    return v
+
+
 def problem(cfg) -> Problem:
     """Validate ``cfg.raw["optimize"]`` against the model (one-line errors)."""
     raw = cfg.raw.get("optimize")
     if not isinstance(raw, dict):
         raise ConfigError("optimize: the config has no [optimize] table")
     allowed = {"tune", "objective", "require", "optimizer", "learning_rate", "schedule",
-               "iterations", "max_halvings", "accept_tol", "samples"}
+               "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative"}
     for k in raw:
         if k not in allowed:
             raise ConfigError(f"optimize.{k}: unknown key (allowed: {', '.join(sorted(allowed))})")
@@ -101,8 +111,8 @@ def problem(cfg) -> Problem:
             raise ConfigError(f"optimize.tune.{k}: expected [lo, hi]")
         a, c = (_float(f"optimize.tune.{k}", v) for v in b)
         s = sp[k]
-        if not a < c or (s["lo"] is not None and a < s["lo"]) or (s["hi"] is not None and c > s["hi"]):
-            raise ConfigError(f"optimize.tune.{k}: need lo < hi inside the parameter's own bounds "
+        if not a <= c or (s["lo"] is not None and a < s["lo"]) or (s["hi"] is not None and c > s["hi"]):
+            raise ConfigError(f"optimize.tune.{k}: need lo <= hi (lo = hi: frozen) inside the parameter's own bounds "
                               f"[{s['lo']}, {s['hi']}], got [{a}, {c}]")
         if not a <= float(getattr(cfg.params, k)) <= c:
             raise ConfigError(f"optimize.tune.{k}: the start value {float(getattr(cfg.params, k))} is outside [{a}, {c}]")
@@ -152,6 +162,7 @@ def problem(cfg) -> Problem:
         _float("optimize.learning_rate", raw.get("learning_rate", 0.02), 0.0, 10.0), sched,
         _int("iterations", 50, 0, 100_000), _int("max_halvings", 5, 0, 30),
         _float("optimize.accept_tol", raw.get("accept_tol", 1e-9), 0.0, 1.0), _int("samples", 41, 3, 10_000),
+        _choice("optimize.spectral_derivative", raw.get("spectral_derivative", "exact"), ("exact", "central")),
     )
 
 
@@ -183,12 +194,13 @@ class Evaluation(eqx.Module):
 
 
 @eqx.filter_jit
-def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples) -> Evaluation:
+def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, spectral=True) -> Evaluation:
     """Newton from ``z0`` at the tuned parameters ``names = lo + u (hi - lo)``, then
-    every gait quantity and its derivative in ``u``. The compiled program depends
-    on the model, the tuned names, the solver and ``samples`` only: objectives,
-    targets, weights, bounds and start values are data."""
-    every = tuple(QUANTITIES(model))
+    every gait quantity and its derivative in ``u`` (``spectral=False``: all but the
+    spectral radius, whose derivative is second order). The compiled program
+    depends on the model, the tuned names, the solver and ``samples`` only:
+    objectives, targets, weights, bounds and start values are data."""
+    every = tuple(k for k in QUANTITIES(model) if spectral or k != "spectral_radius")
 
     def f(u_):
         p = replace(p0, **{k: lo[i] + u_[i] * (hi[i] - lo[i]) for i, k in enumerate(names)})
@@ -199,17 +211,42 @@ def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples) -> Evaluat
 
     (dq, dz), (q, z, extra) = jax.jacfwd(f, has_aux=True)(u)
     p = replace(p0, **{k: lo[i] + u[i] * (hi[i] - lo[i]) for i, k in enumerate(names)})
-    z1, info = step(model, z, p, solver)
+    # where Newton broke down (NaN), report the step from the guess: its failure
+    z_at = jnp.where(jnp.all(jnp.isfinite(z)), z, z0)
+    z1, info = step(model, z_at, p, solver)
     ok = (info.status == OK) & jnp.all(jnp.isfinite(z))
     residual = jnp.where(ok, jnp.max(jnp.abs(z1 - z)), jnp.inf)
-    return Evaluation(q, dq, z, dz, residual, info.status, extra["eigenvalues"])
+    return Evaluation(q, dq, z, dz, residual, info.status, extra.get("eigenvalues"))
+
+
+def _central_spectral(model, prob, p0, u, ev, solver, h=1e-4):
+    """The spectral radius and its derivative in ``u`` by central differences of the
+    forward-mode Jacobian along the IFT tangent: ``rho(J(z* +- h dz*/du_j, u +- h
+    e_j))``. The path ``z* + h dz*`` is off the fixed points by ``O(h^2)``, the
+    same for ``+h`` and ``-h``, so the difference is still ``O(h^2)`` accurate."""
+    rho = lambda z, u_: jnp.max(jnp.abs(jnp.linalg.eigvals(linearise(model, z, prob.params(p0, u_), solver)[0])))
+    J = linearise(model, ev.z, prob.params(p0, u), solver)[0]
+    eig = jnp.linalg.eigvals(J)
+    d = []
+    for j in range(u.shape[0]):
+        e = jnp.zeros_like(u).at[j].set(h)
+        d.append((rho(ev.z + ev.dz @ e, u + e) - rho(ev.z - ev.dz @ e, u - e)) / (2 * h))
+    return eig, jnp.max(jnp.abs(eig)), jnp.stack(d)
 
 
 def evaluate(model, prob: Problem, p0, u, z0, solver, tol) -> Evaluation:
     """:func:`jet`, then the objective, its terms and its gradient (chain rule
-    through the quantities: the objective is outside the compiled program)."""
+    through the quantities: the objective is outside the compiled program). With
+    ``spectral_derivative = "central"`` the spectral radius's derivative comes from
+    :func:`_central_spectral` (first-order programs only)."""
+    exact = prob.spectral_derivative == "exact"
     ev = jet(model, prob.names, p0, jnp.array(prob.lo), jnp.array(prob.hi), u, z0, solver, tol,
-             prob.samples)
+             prob.samples, exact)
+    if not exact:
+        eig, rho, drho = _central_spectral(model, prob, p0, u, ev, solver)
+        ev = eqx.tree_at(lambda e: (e.quantities, e.jacobian, e.eigenvalues), ev,
+                         ({**ev.quantities, "spectral_radius": rho},
+                          {**ev.jacobian, "spectral_radius": drho}, eig), is_leaf=lambda x: x is None)
     q = {k: ev.quantities[k] for k in {t.quantity for t in prob.terms}}
     (val, terms), dval = jax.value_and_grad(lambda q_: objective(prob, q_), has_aux=True)(q)
     grad = sum(dval[k] * ev.jacobian[k] for k in q)

@@ -117,6 +117,7 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
         tick = time.time()
         updates, new_state = opt.update(ev.grad, state, u)
         du = optax.projections.projection_box(u + updates, 0.0, 1.0) - u
+        first_why = None
         for halvings in range(prob.max_halvings + 1):
             trial = u + du
             z_guess = ev.z + ev.dz @ du
@@ -127,6 +128,7 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
                 why = valid(prob, tr)
             if why is None:
                 break
+            first_why = first_why or why
             du = du / 2
         it += 1
         if why is not None:
@@ -135,6 +137,7 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
         else:
             u, ev, state = trial, tr, new_state
             rec = _record(prob, p0, u, ev, it, True, halvings)
+        rec["first_rejection"] = first_why
         rec["time_s"] = time.time() - tick
         history.append(rec)
         with hist_path.open("a") as f:

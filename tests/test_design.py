@@ -21,7 +21,7 @@ from jaxwalk.params import replace
 from conftest import TIGHT, gait
 
 NAMES = ("hip_mass", "a", "slope")
-QS = ("spectral_radius", "period", "speed", "step_length", "cost_of_transport")
+QS = ("spectral_radius", "period", "speed", "step_length", "cost_of_transport", "margin_fall")
 
 
 def _gait_of(theta, z0, p0, M):
@@ -92,7 +92,7 @@ def test_optimize_cli_improves_the_objective_and_resumes(tmp_path):
     cfg_path = tmp_path / "opt.toml"
     cfg_path.write_text(
         'model = "compass"\n[solver]\nrtol = 1e-10\natol = 1e-12\n[optimize]\niterations = 3\n'
-        'learning_rate = 0.05\n[optimize.tune]\nhip_mass = [2.0, 20.0]\na = [0.3, 0.7]\n'
+        'learning_rate = 0.05\n[optimize.tune]\nhip_mass = [2.0, 20.0]\na = [0.3, 0.7]\nb = [0.5, 0.5]\n'
         '[[optimize.objective]]\nquantity = "spectral_radius"\n'
     )
     out = tmp_path / "out"
@@ -102,6 +102,7 @@ def test_optimize_cli_improves_the_objective_and_resumes(tmp_path):
         assert {"params", "objective", "spectral_radius", "status"} <= set(s[key])
     assert s["final"]["objective"] < s["initial"]["objective"]
     assert len(s["history"]) == 4 and (out / "history.jsonl").exists()
+    assert all(h["params"]["b"] == 0.5 for h in s["history"])  # [v, v]: frozen
     assert (out / "history.png").exists() and (out / "optimized.toml").exists()
     # the written config is a valid config whose fixed point is the final gait
     from jaxwalk.config import load
@@ -124,9 +125,29 @@ def test_optimize_cli_improves_the_objective_and_resumes(tmp_path):
     ({"optimizer": "newton_raphson"}, "optimize.optimizer"),
     ({"iterations": -1}, "optimize.iterations"),
     ({"learning_rate": float("nan")}, "optimize.learning_rate"),
+    ({"spectral_derivative": "guess"}, "optimize.spectral_derivative"),
 ])
 def test_bad_optimize_tables_name_the_field(bad, field):
     from jaxwalk.config import ConfigError
 
     with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
         problem(_config(**bad))
+
+
+def test_central_spectral_derivative_matches_the_exact_second_order_one():
+    # "central" differences the forward-mode Jacobian along the IFT tangent (for
+    # models whose exact second-order program is too slow to compile): O(h^2) with
+    # h = 1e-4 box units, plus Jacobian noise ~1e-12 / h, so ~1e-7 relative here.
+    import dataclasses
+
+    cfg = from_dict({"model": "compass", "solver": {"rtol": 1e-12, "atol": 1e-13},
+                     "optimize": {"tune": {"hip_mass": [2.0, 20.0], "a": [0.3, 0.7]},
+                                  "objective": [{"quantity": "spectral_radius"}]}})
+    prob = problem(cfg)
+    u = prob.to_u(cfg.params)
+    m, p0, g = gait("compass")
+    exact = evaluate(cfg.model, prob, cfg.params, u, g.z, cfg.solver, 1e-12)
+    central = evaluate(cfg.model, dataclasses.replace(prob, spectral_derivative="central"),
+                       cfg.params, u, g.z, cfg.solver, 1e-12)
+    assert float(central.quantities["spectral_radius"]) == pytest.approx(float(exact.quantities["spectral_radius"]), rel=1e-12)
+    np.testing.assert_allclose(central.grad, exact.grad, rtol=1e-6)

@@ -10,7 +10,8 @@ differentiated by the implicit function theorem (``optimistix.ImplicitAdjoint``:
 Quantities (all scalars; see :data:`QUANTITIES`): ``spectral_radius`` (of
 ``dP/dz``, by ``jacfwd``; its derivative comes from JAX's eigenvalue JVP),
 ``period``, ``step_length``, ``speed``, ``duration_<d>`` and ``share_<d>`` for
-each domain ``d``, ``cost_of_transport`` (``int sum_j |u_j w_j| dt / (m g L)``
+each domain ``d``, ``margin_<failure>`` (the least value of each failure function
+over the step: how far the gait is from falling, scuffing ...), ``cost_of_transport`` (``int sum_j |u_j w_j| dt / (m g L)``
 over the step, trapezoidal on ``samples`` points per domain; ``w = B^T qd`` the
 joint rates) and whatever the model's ``measures`` adds (the biped: human timing
 error and ground-reaction margins).
@@ -40,6 +41,8 @@ def QUANTITIES(model: HybridModel) -> dict[str, str]:
     for d in model.domain_names:
         out[f"duration_{d}"] = f"time in domain {d} [s]"
         out[f"share_{d}"] = f"fraction of the step in domain {d}"
+    for name in dict.fromkeys(n for d in model.domains for n, _ in d.failures):
+        out[f"margin_{name}"] = f"least value of the failure function {name!r} inside the step's domains (> 0: away from it)"
     if model.measures is not None:
         out.update(model.measures.docs)
     if model.weight is None:
@@ -81,14 +84,20 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
 
 def samples(model: HybridModel, info, p, solver: Solver, n: int):
     """``{domain: (ts (n,), outputs dict of (n, ...))}`` along the step ``info``
-    (differentiable: dense solves in forward mode)."""
+    (differentiable: dense solves in forward mode); the outputs include each
+    failure function as ``margin_<name>``."""
     out = {}
     for j, d in enumerate(model.domains[info.first:]):
         t0, dur = info.t_entry[j], info.durations[j]
         ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
         xs = _dense(d, t0, info.x_entry[j], ts, p, solver)
         entry = d.entry(t0, info.x_entry[j], p)
-        out[d.name] = (ts, jax.vmap(lambda t, x: d.outputs(t, x, entry, p))(ts, xs))
+
+        def outputs(t, x, d=d, entry=entry):
+            o = {} if d.outputs is None else d.outputs(t, x, entry, p)
+            return {**o, **{f"margin_{n}": f(t, x, entry, p) for n, f in d.failures}}
+
+        out[d.name] = (ts, jax.vmap(outputs)(ts, xs))
     return out
 
 
@@ -122,6 +131,9 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
             work = sum(jnp.trapezoid(jnp.sum(jnp.abs(o["joint_power"]), axis=-1), ts)
                        for ts, o in S.values())
             q["cost_of_transport"] = work / (model.weight(p) * length)
+        for k in names:
+            if k.startswith("margin_"):  # interior samples: a failure may start at 0 by design
+                q[k] = jnp.min(jnp.concatenate([o[k][1:-1] for _, o in S.values() if k in o]))
         if model.measures is not None and any(k in model.measures.docs for k in names):
             q.update(model.measures(S, info, p))
     return {k: q[k] for k in names}, extra
