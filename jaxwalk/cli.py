@@ -1,4 +1,4 @@
-"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | params``: parse, call :mod:`jaxwalk.runs`, write.
+"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | basin | params``: parse, call :mod:`jaxwalk.runs`, write.
 
 Errors in the input (config, --set) print one line and exit with status 2.
 """

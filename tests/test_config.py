@@ -105,11 +105,32 @@ def test_cli_prints_one_line_and_exits_2_on_bad_input(tmp_path, capsys):
     assert not (tmp_path / "summary.json").exists()
 
 
-def test_every_shipped_config_is_valid():
+def test_every_shipped_config_is_valid(tmp_path):
     import pathlib
+    import tomllib
 
-    for path in sorted(pathlib.Path("configs").glob("*.toml")):
-        load(path)
+    root = pathlib.Path(__file__).parents[1] / "configs"
+    for path in sorted(root.glob("*.toml")):
+        base = tomllib.loads(path.read_text()).get("base")
+        if base is not None and not (root / base).exists():
+            # configs/paper.toml (the stable biped gait) is not found yet: the configs
+            # that build on it must say so in one line, and be valid on another base
+            with pytest.raises(ConfigError, match="no such file"):
+                load(path)
+            text = path.read_text().replace(f'"{base}"', f'"{root / "paper_original.toml"}"')
+            check = tmp_path / path.name
+            check.write_text(text)
+            cfg = load(check)
+            if "optimize" in cfg.raw:
+                from jaxwalk.design import problem
+
+                problem(cfg)
+            continue
+        cfg = load(path)
+        if "optimize" in cfg.raw:
+            from jaxwalk.design import problem
+
+            problem(cfg)
 
 
 START_BAD = [
