@@ -63,8 +63,7 @@ class Problem:
         return jnp.where(hi > lo, (x - lo) / jnp.where(hi > lo, hi - lo, 1.0), 0.0)
 
     def params(self, p0, u):
-        x = jnp.array(self.lo) + u * (jnp.array(self.hi) - jnp.array(self.lo))
-        return replace(p0, **{k: x[i] for i, k in enumerate(self.names)})
+        return _at(p0, self.names, jnp.array(self.lo), jnp.array(self.hi), u)
 
     def optimiser(self) -> optax.GradientTransformation:
         lr, n = self.learning_rate, self.iterations
@@ -193,6 +192,12 @@ class Evaluation(eqx.Module):
     grad: jnp.ndarray = None
 
 
+def _at(p0, names, lo, hi, u):
+    """``p0`` with the tuned ``names`` at box coordinates ``u``: ``lo + u (hi - lo)``."""
+    x = lo + u * (hi - lo)
+    return replace(p0, **{k: x[i] for i, k in enumerate(names)})
+
+
 @eqx.filter_jit
 def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, spectral=True) -> Evaluation:
     """Newton from ``z0`` at the tuned parameters ``names = lo + u (hi - lo)``, then
@@ -203,14 +208,14 @@ def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, spectral=T
     every = tuple(k for k in QUANTITIES(model) if spectral or k != "spectral_radius")
 
     def f(u_):
-        p = replace(p0, **{k: lo[i] + u_[i] * (hi[i] - lo[i]) for i, k in enumerate(names)})
+        p = _at(p0, names, lo, hi, u_)
         z, _ = fixed_point(model, z0, p, solver, tol)
         q, extra = quantities(model, z, p, solver, every, samples)
         q = {**q, **{k: getattr(p, k) for k in names}}
         return (q, z), (q, z, extra)
 
     (dq, dz), (q, z, extra) = jax.jacfwd(f, has_aux=True)(u)
-    p = replace(p0, **{k: lo[i] + u[i] * (hi[i] - lo[i]) for i, k in enumerate(names)})
+    p = _at(p0, names, lo, hi, u)
     # where Newton broke down (NaN), report the step from the guess: its failure
     z_at = jnp.where(jnp.all(jnp.isfinite(z)), z, z0)
     z1, info = step(model, z_at, p, solver)

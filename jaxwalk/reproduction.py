@@ -44,8 +44,7 @@ def ground_check(model, p, info, solver) -> dict:
         if "swing_toe_normal" in o:
             rec["min_swing_toe_normal_N"] = float(np.min(o["swing_toe_normal"]))
         out[name] = rec
-    weight = float(sum(getattr(p, m) for m in ("M", "m_t", "m_t", "m_c", "m_c", "m_f", "m_f")) * p.g)
-    out["heel_capacity_Nm"] = weight * float(p.r_h)  # body weight on the heel, moment arm r_h
+    out["heel_capacity_Nm"] = float(model.weight(p) * p.r_h)  # body weight on the heel lever r_h
     return out
 
 

@@ -40,12 +40,10 @@ import os
 import sys
 
 if __name__ == "__main__":  # before JAX creates its thread pool
-    _a = " ".join(sys.argv[1:]).replace("=", " ").split()
-    if not any(x == "--cores" and y == "all" for x, y in zip(_a, _a[1:])):
-        try:
-            os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-        except (AttributeError, OSError):  # not Linux
-            pass
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import _pin
+
+    _pin.pin()
 
 import argparse  # noqa: E402
 import json  # noqa: E402
