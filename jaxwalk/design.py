@@ -55,6 +55,7 @@ class Problem:
     accept_tol: float  # residual a trial fixed point must reach
     samples: int  # points per domain for sampled quantities
     spectral_derivative: str = "exact"  # or "central" (see evaluate)
+    until: tuple[tuple[str, float, float], ...] = ()  # stop once an accepted gait meets these
 
     def to_u(self, p) -> jnp.ndarray:
         """Box coordinates of ``p``'s tuned values (0 for a frozen ``[v, v]``)."""
@@ -93,7 +94,7 @@ def problem(cfg) -> Problem:
     if not isinstance(raw, dict):
         raise ConfigError("optimize: the config has no [optimize] table")
     allowed = {"tune", "objective", "require", "optimizer", "learning_rate", "schedule",
-               "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative"}
+               "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until"}
     for k in raw:
         if k not in allowed:
             raise ConfigError(f"optimize.{k}: unknown key (allowed: {', '.join(sorted(allowed))})")
@@ -135,14 +136,17 @@ def problem(cfg) -> Problem:
             raise ConfigError(f"{w}.target: needed for kind {kind!r}")
         terms.append(Term(t["quantity"], _float(f"{w}.weight", t.get("weight", 1.0)), kind,
                           _float(f"{w}.target", t.get("target", 0.0))))
-    req = raw.get("require", {})
-    if not isinstance(req, dict):
-        raise ConfigError("optimize.require: expected a table {quantity = [lo, hi]}")
-    require = []
-    for k, b in req.items():
-        if k not in known or not isinstance(b, list) or len(b) != 2:
-            raise ConfigError(f"optimize.require.{k}: expected a gait quantity = [lo, hi]")
-        require.append((k, _float(f"optimize.require.{k}", b[0]), _float(f"optimize.require.{k}", b[1])))
+    def _bounds(key):
+        req = raw.get(key, {})
+        if not isinstance(req, dict):
+            raise ConfigError(f"optimize.{key}: expected a table {{quantity = [lo, hi]}}")
+        out = []
+        for k, b in req.items():
+            if k not in known or not isinstance(b, list) or len(b) != 2:
+                raise ConfigError(f"optimize.{key}.{k}: expected a gait quantity = [lo, hi]")
+            out.append((k, _float(f"optimize.{key}.{k}", b[0]), _float(f"optimize.{key}.{k}", b[1])))
+        return tuple(out)
+
     opt = raw.get("optimizer", "adam")
     if not isinstance(opt, str) or not callable(getattr(optax, opt, None)):
         raise ConfigError(f"optimize.optimizer: not an optax optimiser: {opt!r}")
@@ -157,11 +161,12 @@ def problem(cfg) -> Problem:
         return v
 
     return Problem(
-        tuple(tune), tuple(lo), tuple(hi), tuple(terms), tuple(require), opt,
+        tuple(tune), tuple(lo), tuple(hi), tuple(terms), _bounds("require"), opt,
         _float("optimize.learning_rate", raw.get("learning_rate", 0.02), 0.0, 10.0), sched,
         _int("iterations", 50, 0, 100_000), _int("max_halvings", 5, 0, 30),
         _float("optimize.accept_tol", raw.get("accept_tol", 1e-9), 0.0, 1.0), _int("samples", 41, 3, 10_000),
         _choice("optimize.spectral_derivative", raw.get("spectral_derivative", "exact"), ("exact", "central")),
+        _bounds("until"),
     )
 
 

@@ -6,7 +6,9 @@ Each iteration: the optimiser proposes a step in box coordinates (projected onto
 step, a ``require`` bound broken, a non-finite gradient) is halved, up to
 ``max_halvings`` times, and if all fail the run stops with status ``stuck``.
 Every iteration is appended to ``history.jsonl`` and the state to
-``checkpoint.eqx``: the same command resumes an interrupted run.
+``checkpoint.eqx``: the same command resumes an interrupted run. With an
+``until`` table (``{quantity = [lo, hi]}``) the run stops, status ``reached``, at
+the first accepted gait inside every bound (e.g. a stable one).
 """
 
 import hashlib
@@ -111,9 +113,12 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
         hist_path.write_text(json.dumps(initial) + "\n")
         history = [initial]
         meta_path.write_text(json.dumps({"config": key}))
-    status = "iterations_done"
+    def reached(ev):
+        return bool(prob.until) and all(a <= float(ev.quantities[k]) <= b for k, a, b in prob.until)
+
+    status = "reached" if reached(ev) else "iterations_done"
     bar = Progress(prob.iterations, unit="iteration", label="optimize", done=it)
-    while it < prob.iterations:
+    while it < prob.iterations and status != "reached":
         tick = time.time()
         updates, new_state = opt.update(ev.grad, state, u)
         du = optax.projections.projection_box(u + updates, 0.0, 1.0) - u
@@ -137,6 +142,7 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
         else:
             u, ev, state = trial, tr, new_state
             rec = _record(prob, p0, u, ev, it, True, halvings)
+            status = "reached" if reached(ev) else status
         rec["first_rejection"] = first_why
         rec["time_s"] = time.time() - tick
         history.append(rec)
@@ -149,7 +155,8 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
         if status == "stuck":
             break
     bar.close()
-    best = min((h for h in history if h["accepted"]), key=lambda h: h["objective"])
+    accepted = [h for h in history if h["accepted"]]
+    best = accepted[-1] if status == "reached" else min(accepted, key=lambda h: h["objective"])
     p_best = prob.params(p0, jnp.array(best["u"]))
     log(f"optimize: best objective {best['objective']:.6g} at iteration {best['iteration']}; re-simulating it from scratch ...")
     check = verify(cfg, p_best, jnp.array(best["state"]), verify_steps) if verify_steps else None

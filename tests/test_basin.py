@@ -247,3 +247,16 @@ def test_shipped_basin_configs_are_valid(tmp_path):
         check.write_text(text.replace('"paper.toml"', f'"{ROOT / "configs" / "paper_original.toml"}"'))
         sp = spec(load(check))
     assert sp.survival is not None and len(sp.survival.scale) == 7
+
+
+@pytest.mark.parametrize("name", ["compass", "kneed", "simplest", "knees_feet"])
+def test_every_model_keys_the_batch_runner_cache(name):
+    # batch_runner is cached on (model, solver, devices): a model holding an
+    # unhashable field (the biped's measures once held a dict) could not be basined
+    from jaxwalk.batch import batch_runner
+    from jaxwalk.models import get
+
+    model = get(name).MODEL
+    assert hash(model) == hash(get(name).MODEL)
+    f, sharding = batch_runner(model, jw.Solver(), (jax.devices()[0],))
+    assert callable(f)

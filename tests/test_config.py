@@ -105,31 +105,15 @@ def test_cli_prints_one_line_and_exits_2_on_bad_input(tmp_path, capsys):
     assert not (tmp_path / "summary.json").exists()
 
 
-def test_every_shipped_config_is_valid(tmp_path):
+def test_every_shipped_config_is_valid():
     import pathlib
-    import tomllib
+
+    from jaxwalk.design import problem
 
     root = pathlib.Path(__file__).parents[1] / "configs"
     for path in sorted(root.glob("*.toml")):
-        base = tomllib.loads(path.read_text()).get("base")
-        if base is not None and not (root / base).exists():
-            # configs/paper.toml (the stable biped gait) is not found yet: the configs
-            # that build on it must say so in one line, and be valid on another base
-            with pytest.raises(ConfigError, match="no such file"):
-                load(path)
-            text = path.read_text().replace(f'"{base}"', f'"{root / "paper_original.toml"}"')
-            check = tmp_path / path.name
-            check.write_text(text)
-            cfg = load(check)
-            if "optimize" in cfg.raw:
-                from jaxwalk.design import problem
-
-                problem(cfg)
-            continue
-        cfg = load(path)
+        cfg = load(path)  # a base (paper.toml) must exist: "no such file" otherwise
         if "optimize" in cfg.raw:
-            from jaxwalk.design import problem
-
             problem(cfg)
 
 

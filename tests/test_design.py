@@ -88,6 +88,16 @@ def test_a_parameter_step_into_failure_is_shrunk_not_crashed(tmp_path):
     assert s["final"]["verification"]["status"] == "converged"
 
 
+def test_until_stops_at_the_first_gait_inside_its_bounds(tmp_path):
+    # minimising rho from the compass's 0.580: stop once rho <= 0.575, not at 10
+    cfg = _config(iterations=10, until={"spectral_radius": [0.0, 0.575]})
+    s = run(cfg, tmp_path, log=lambda *a: None, verify_steps=0)
+    rhos = [h["spectral_radius"] for h in s["history"] if h["accepted"]]
+    assert s["status"] == "reached" and rhos[0] > 0.575
+    assert rhos[-1] <= 0.575 and all(r > 0.575 for r in rhos[:-1]) and len(s["history"]) < 11
+    assert s["final"]["iteration"] == s["history"][-1]["iteration"]
+
+
 def test_optimize_cli_improves_the_objective_and_resumes(tmp_path):
     cfg_path = tmp_path / "opt.toml"
     cfg_path.write_text(
@@ -126,6 +136,7 @@ def test_optimize_cli_improves_the_objective_and_resumes(tmp_path):
     ({"iterations": -1}, "optimize.iterations"),
     ({"learning_rate": float("nan")}, "optimize.learning_rate"),
     ({"spectral_derivative": "guess"}, "optimize.spectral_derivative"),
+    ({"until": {"spectral_radius": 1.0}}, "optimize.until.spectral_radius"),
 ])
 def test_bad_optimize_tables_name_the_field(bad, field):
     from jaxwalk.config import ConfigError

@@ -44,7 +44,7 @@ def QUANTITIES(model: HybridModel) -> dict[str, str]:
     for name in dict.fromkeys(n for d in model.domains for n, _ in d.failures):
         out[f"margin_{name}"] = f"least value of the failure function {name!r} inside the step's domains (> 0: away from it)"
     if model.measures is not None:
-        out.update(model.measures.docs)
+        out.update(dict(model.measures.docs))
     if model.weight is None:
         out.pop("cost_of_transport")
     return out
@@ -132,8 +132,10 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
                        for ts, o in S.values())
             q["cost_of_transport"] = work / (model.weight(p) * length)
         for k in names:
-            if k.startswith("margin_"):  # interior samples: a failure may start at 0 by design
-                q[k] = jnp.min(jnp.concatenate([o[k][1:-1] for _, o in S.values() if k in o]))
-        if model.measures is not None and any(k in model.measures.docs for k in names):
+            if k.startswith("margin_"):  # all but each domain's entry sample: a failure may
+                # start at 0 by design there (armed by a ramp); the exit counts (a knee that
+                # comes back to straight just before a guard is the margin that matters)
+                q[k] = jnp.min(jnp.concatenate([o[k][1:] for _, o in S.values() if k in o]))
+        if model.measures is not None and any(k in dict(model.measures.docs) for k in names):
             q.update(model.measures(S, info, p))
     return {k: q[k] for k in names}, extra

@@ -29,7 +29,7 @@ class Measures(eqx.Module):
     ``fn(samples, info, p) -> {name: scalar}`` with ``samples = {domain: (ts (n,),
     outputs of (n, ...))}`` (see :mod:`jaxwalk.analysis.sensitivity`)."""
 
-    docs: dict = eqx.field(static=True)  # {name: description}
+    docs: tuple = eqx.field(static=True, converter=lambda d: tuple(dict(d).items()))  # ((name, description), ...): hashable
     fn: Callable
 
     def __call__(self, samples, info, p):

@@ -550,8 +550,8 @@ def timing(durations: dict) -> dict:
 
 _MEASURES = {
     "timing_error": "rms difference to the human gait timing of the paper's Fig. 4 [% of the cycle]",
-    "min_normal": "least normal force at a held contact over the step (stance foot, held swing toe) [N]",
-    "max_friction": "largest friction ratio |f_x|/f_y at a held contact over the step",
+    "min_normal": "least normal force at a held contact over the step (stance foot; swing toe in ts) [N]",
+    "max_friction": "largest friction ratio |f_x|/f_y at a held contact over the step (as min_normal)",
     "cop_margin": "least distance of the centre of pressure inside a flat stance foot (kl, hl, tl) [m]",
 }
 
@@ -560,10 +560,11 @@ def _measures(S, info, p):
     t = timing(dict(zip(ORDER, info.durations)))
     keys = ("stance", "double support (each)", "heel-off")  # toe-off = stance
     err = jnp.sqrt(sum((t[k] - HUMAN[k]) ** 2 for k in keys) / len(keys))
-    normal = [o["stance_normal"] for _, o in S.values()]
-    normal += [o["swing_toe_normal"] for _, o in S.values() if "swing_toe_normal" in o]
-    friction = [o["stance_friction"] for _, o in S.values()]
-    friction += [o["swing_toe_friction"] for _, o in S.values() if "swing_toe_friction" in o]
+    # the stance foot everywhere, and the held swing toe in ts; not in tl, where
+    # lambda-zeroing takes the toe's force to 0 at the toe-lift guard by design (its
+    # friction ratio there is 0/0: 6.7e12 was measured)
+    normal = [o["stance_normal"] for _, o in S.values()] + [S["ts"][1]["swing_toe_normal"]]
+    friction = [o["stance_friction"] for _, o in S.values()] + [S["ts"][1]["swing_toe_friction"]]
     foot = p.r_h + p.r_t
     cops = [S[d][1]["stance_cop"] for d in ("kl", "hl", "tl")]
     return {
