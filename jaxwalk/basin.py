@@ -5,6 +5,7 @@ The ``[basin]`` table of a config (validated by :func:`spec`)::
     [basin]
     steps = 60          # K: steps walked from each state
     tol = 1e-6          # converged: |z_K - z*|_inf < tol (see jaxwalk.batch)
+    stop_near = false   # true: a lane within tol of z* after a step is converged and stops
     chunk = 1024        # states per chunk: the unit of work saved (and resumed)
     batch = 128         # lanes per batched call (a multiple of the device count)
     [[basin.slices]]    # any number: a grid over two section coordinates,
@@ -70,6 +71,7 @@ class Survival:
 class Spec:
     steps: int
     tol: float
+    stop_near: bool
     chunk: int
     batch: int
     slices: tuple[Slice, ...]
@@ -139,10 +141,13 @@ def spec(cfg: Config) -> Spec:
     if "basin" not in cfg.raw:
         raise ConfigError("basin: the config has no [basin] table")
     t = cfg.raw["basin"]
-    _keys("basin", t, ("steps", "tol", "chunk", "batch", "slices", "survival"))
+    _keys("basin", t, ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"))
     names = cfg.model.section.coordinates
     steps = _num("basin.steps", t.get("steps", 50), "int", lo=1, hi=100_000, open_lo=False)
     tol = float(_num("basin.tol", t.get("tol", 1e-6), lo=0.0, hi=1.0))
+    stop_near = t.get("stop_near", False)
+    if not isinstance(stop_near, bool):
+        raise ConfigError(f"basin.stop_near: expected true or false, got {stop_near!r}")
     chunk = _num("basin.chunk", t.get("chunk", 1024), "int", lo=1, hi=10_000_000, open_lo=False)
     batch = _num("basin.batch", t.get("batch", 128), "int", lo=2, hi=100_000, open_lo=False)
     slices = t.get("slices", [])
@@ -152,7 +157,7 @@ def spec(cfg: Config) -> Spec:
     survival = _survival(t["survival"], names) if "survival" in t else None
     if not slices and survival is None:
         raise ConfigError("basin: nothing to do (give [[basin.slices]] and/or [basin.survival])")
-    return Spec(steps, tol, chunk, batch, slices, survival)
+    return Spec(steps, tol, stop_near, chunk, batch, slices, survival)
 
 
 # ---- the states ---------------------------------------------------------------------------
@@ -305,7 +310,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
                    scale=sp.chunk, rate_unit="IC/s", stream=stream)
     t_run, first, ics = time.time(), None, 0
     for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
-                           sp.chunk, sp.batch, devices=devices, which=todo):
+                           sp.chunk, sp.batch, devices=devices, which=todo, stop_near=sp.stop_near):
         store.save(i, r)
         first, ics = first or time.time() - t_run, ics + len(r.outcome)
         bar.update(1)
@@ -353,7 +358,7 @@ def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> 
     fail = res.outcome >= 2
     s = {
         **_share(res.outcome),
-        "steps": sp.steps, "tol": sp.tol, "chunk": sp.chunk, "batch": sp.batch, "devices": n_devices,
+        "steps": sp.steps, "tol": sp.tol, "stop_near": sp.stop_near, "chunk": sp.chunk, "batch": sp.batch, "devices": n_devices,
         "coordinates": names,
         "fixed_point": {"state": [float(v) for v in gait.z], "residual": float(gait.residual),
                         "eigenvalue_magnitudes": [float(abs(e)) for e in ev],

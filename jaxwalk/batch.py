@@ -20,7 +20,9 @@ there are at least 2 lanes per device (:func:`check_batch`). A single unbatched
 
 Outcomes (``OUTCOMES``, an ``int`` code per state):
 
-- ``converged``: walked all K steps and ``|z_K - z*|_inf < tol``;
+- ``converged``: walked all K steps and ``|z_K - z*|_inf < tol`` (with
+  ``stop_near``: came within ``tol`` of ``z*`` after some step ``k <= K``, and
+  stopped there, ``survived = k``);
 - ``not_converged``: walked all K steps but ended elsewhere (another gait, a
   slow transient, a period-k orbit);
 - a failure name of :mod:`jaxwalk.status` (``fall``, ``scuff``, ``time_limit``,
@@ -32,6 +34,12 @@ rtol ~1e-10) and well below the perturbations studied. A state at distance ``r``
 inside the linear basin is at about ``r rho^K`` after K steps (``rho`` the
 spectral radius of ``dP/dz``): pick K with ``r_max rho^K << tol``; states that
 converge slower than that are reported ``not_converged``.
+
+``stop_near`` saves the converging lanes' remaining steps (most of the work of
+a basin whose gait contracts slowly, like the biped's, rho = 0.83): a lane
+within ``tol`` of ``z*`` is inside the fixed point's linear neighbourhood (the
+step map's quadratic terms there are ~tol^2), so it stays near and converges;
+``tests/test_basin.py`` walks such lanes K more steps and checks it.
 """
 
 import functools
@@ -62,22 +70,24 @@ def step_from(model: HybridModel, z: Array, status: Array, p, solver: Solver) ->
 
 
 def advance(model: HybridModel, zs: Array, status: Array, done: Array, p, solver: Solver,
-            steps: Array, rounds: Array):
+            steps: Array, rounds: Array, z_star: Array, stop_tol: Array):
     """Up to ``rounds`` more steps of each lane of ``zs (b, s)``, ``status (b,)``,
-    ``done (b,)`` (steps completed), never past ``steps`` in all. Returns the new
-    ``(zs, status, done)``."""
+    ``done (b,)`` (steps completed), never past ``steps`` in all, and none once a
+    lane has done a step and is within ``stop_tol`` of ``z_star (s,)`` (max-norm;
+    ``stop_tol = 0``: never). Returns the new ``(zs, status, done)``."""
     one = jax.vmap(lambda z, st: step_from(model, z, st, p, solver))
 
-    def walking(st, k):
-        return (st == OK) & (k < steps)
+    def walking(z, st, k):
+        near = (k > 0) & (jnp.max(jnp.abs(z - z_star), axis=-1) < stop_tol)
+        return (st == OK) & (k < steps) & ~near
 
     def cond(carry):
-        j, _, st, k = carry
-        return (j < rounds) & jnp.any(walking(st, k))
+        j, z, st, k = carry
+        return (j < rounds) & jnp.any(walking(z, st, k))
 
     def body(carry):
         j, z, st, k = carry
-        active = walking(st, k)
+        active = walking(z, st, k)
         z1, info = one(z, jnp.where(active, st, IDLE))
         st = jnp.where(active, info.status, st)
         k = jnp.where(active & (info.status == OK), k + 1, k)
@@ -89,7 +99,8 @@ def advance(model: HybridModel, zs: Array, status: Array, done: Array, p, solver
 
 class Result(eqx.Module):
     """Per state (leading axis ``n``): ``outcome`` (code into ``OUTCOMES``),
-    ``survived`` (steps completed ``ok``, ``K`` if it walked them all),
+    ``survived`` (steps completed ``ok``: ``K`` if it walked them all, fewer if it
+    failed or, with ``stop_near``, converged),
     ``failed_step`` (1-based step that failed, ``-1`` if none), ``z`` ``(n, s)``
     (the last state reached on the section)."""
 
@@ -121,10 +132,10 @@ def batch_runner(model: HybridModel, solver: Solver, devices: tuple):
     ``NamedSharding`` on a 1-D mesh; one compile per batch shape)."""
     lanes = NamedSharding(mesh(devices), PartitionSpec("lanes"))
 
-    def f(zs, status, done, p, steps, rounds):
-        return advance(model, zs, status, done, p, solver, steps, rounds)
+    def f(zs, status, done, p, steps, rounds, z_star, stop_tol):
+        return advance(model, zs, status, done, p, solver, steps, rounds, z_star, stop_tol)
 
-    return jax.jit(f, in_shardings=(lanes, lanes, lanes, None, None, None), out_shardings=lanes), lanes
+    return jax.jit(f, in_shardings=(lanes, lanes, lanes) + (None,) * 5, out_shardings=lanes), lanes
 
 
 def check_batch(batch: int, n_devices: int):
@@ -136,9 +147,10 @@ def check_batch(batch: int, n_devices: int):
 
 
 def run_states(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, tol: float,
-               batch: int = 128, rounds: int = 4, devices=None) -> Result:
+               batch: int = 128, rounds: int = 4, devices=None, stop_near: bool = False) -> Result:
     """``zs (n, s)`` through up to ``steps`` steps as one pool of lanes: each call
-    advances the first ``batch`` lanes still walking by ``rounds`` steps."""
+    advances the first ``batch`` lanes still walking by ``rounds`` steps
+    (``stop_near``: a lane within ``tol`` of ``z_star`` after a step stops)."""
     devices = tuple(devices if devices is not None else jax.local_devices())
     check_batch(batch, len(devices))
     f, sharding = batch_runner(model, solver, devices)
@@ -149,9 +161,11 @@ def run_states(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, to
     st[:n] = np.where(np.all(np.isfinite(z[:n]), axis=1), OK, CODE["nonfinite"])
     k = np.zeros(n + 1, np.int64)
     put = lambda a: jax.device_put(a, sharding)
-    args = (p, jnp.asarray(steps), jnp.asarray(rounds))
+    stop_tol = tol if stop_near else 0.0
+    args = (p, jnp.asarray(steps), jnp.asarray(rounds), jnp.asarray(z_star), jnp.asarray(stop_tol))
+    near = lambda: (k[:n] > 0) & (np.max(np.abs(z[:n] - z_star), axis=-1) < stop_tol)
     while True:
-        live = np.flatnonzero((st[:n] == OK) & (k[:n] < steps))[:batch]
+        live = np.flatnonzero((st[:n] == OK) & (k[:n] < steps) & ~near())[:batch]
         if live.size == 0:
             break
         idx = np.concatenate([live, np.full(batch - live.size, n)])
@@ -161,19 +175,22 @@ def run_states(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, to
 
 
 def run_chunks(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, tol: float,
-               chunk: int = 1024, batch: int = 128, rounds: int = 4, devices=None, which=None):
+               chunk: int = 1024, batch: int = 128, rounds: int = 4, devices=None, which=None,
+               stop_near: bool = False):
     """Yield ``(i, Result)`` for chunk ``i`` of ``zs (N, s)`` (``chunk`` states, the
     last one shorter), each run by :func:`run_states`, for ``i`` in ``which``
     (default: all, in order)."""
     n_chunks = -(-len(zs) // chunk)
     for i in range(n_chunks) if which is None else which:
         part = np.asarray(zs)[i * chunk: (i + 1) * chunk]
-        yield i, run_states(model, part, p, solver, steps, z_star, tol, batch, rounds, devices)
+        yield i, run_states(model, part, p, solver, steps, z_star, tol, batch, rounds, devices, stop_near)
 
 
 def run_batch(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, tol: float,
-              chunk: int = 1024, batch: int = 128, rounds: int = 4, devices=None) -> Result:
+              chunk: int = 1024, batch: int = 128, rounds: int = 4, devices=None,
+              stop_near: bool = False) -> Result:
     """All of ``zs (N, s)`` through up to ``steps`` steps: a ``Result`` of ``N``
     lanes (see :func:`run_chunks`)."""
-    parts = [r for _, r in run_chunks(model, zs, p, solver, steps, z_star, tol, chunk, batch, rounds, devices)]
+    parts = [r for _, r in run_chunks(model, zs, p, solver, steps, z_star, tol, chunk, batch, rounds,
+                                      devices, stop_near=stop_near)]
     return jax.tree.map(lambda *a: np.concatenate(a), *parts)

@@ -110,6 +110,23 @@ def test_results_are_bitwise_equal_for_other_chunk_sizes_and_rounds():
     assert _equal(a, b)
 
 
+def test_stop_near_ends_converging_lanes_early_and_they_stay_near():
+    m, p, z_star, zs = _mixed(24, seed=5)
+    K, tol = 30, 1e-4
+    full = run_batch(m.MODEL, zs, p, TIGHT, K, z_star, tol, chunk=24, batch=BATCH)
+    early = run_batch(m.MODEL, zs, p, TIGHT, K, z_star, tol, chunk=24, batch=BATCH, stop_near=True)
+    conv = early.outcome == OUTCOME["converged"]
+    assert 0 < conv.sum() < 24
+    np.testing.assert_array_equal(early.outcome, full.outcome)  # same verdict, fewer steps
+    assert np.all((early.survived[conv] > 0) & (early.survived[conv] < K))
+    assert np.all(np.max(np.abs(early.z[conv] - z_star), axis=1) < tol)
+    for f in FIELDS:  # lanes that fell are untouched
+        np.testing.assert_array_equal(getattr(early, f)[~conv], getattr(full, f)[~conv])
+    # K more steps from where they stopped: still within tol of the gait
+    more = run_batch(m.MODEL, early.z[conv], p, TIGHT, K, z_star, tol, batch=BATCH)
+    assert np.all(more.outcome == OUTCOME["converged"])
+
+
 def test_two_devices_give_the_same_bits_as_one(tmp_path):
     m, p, z_star, zs = _mixed(20, seed=4)
     one = run_batch(m.MODEL, zs, p, TIGHT, 10, z_star, 1e-4, chunk=20, batch=BATCH)
@@ -203,6 +220,7 @@ def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):
     ("basin.steps", "0", "basin.steps: must be in [1"),
     ("basin.tol", "'small'", "basin.tol: expected a finite number"),
     ("basin.batch", "1", "basin.batch: must be in [2"),
+    ("basin.stop_near", "1", "basin.stop_near: expected true or false"),
     ("basin.colour", "1", "basin.colour: unknown key"),
     ("basin.slices", '[{coords = ["th_st", "knee"], resolution = 4, half_widths = [0.1, 0.1]}]',
      "basin.slices[0].coords: expected 2 different section coordinates"),
@@ -232,21 +250,14 @@ def test_base_config_is_read_first_and_overridden_key_by_key(tmp_path):
         load(tmp_path / "loop.toml")
 
 
-def test_shipped_basin_configs_are_valid(tmp_path):
-    """basin_compass.toml as is; basin_paper.toml's [basin] on the paper's biped
-    (its base, paper.toml, comes from the gait-design work)."""
+def test_shipped_basin_configs_are_valid():
+    """Both at the sizes issue 5 asks for: a 100 x 100 slice, 10,000 samples."""
     from jaxwalk.basin import spec
 
     assert spec(load(ROOT / "configs" / "basin_compass.toml")).slices[0].resolution == (100, 100)
-    paper = ROOT / "configs" / "paper.toml"
-    if paper.exists():
-        sp = spec(load(ROOT / "configs" / "basin_paper.toml"))
-    else:
-        text = (ROOT / "configs" / "basin_paper.toml").read_text()
-        check = tmp_path / "basin_paper.toml"
-        check.write_text(text.replace('"paper.toml"', f'"{ROOT / "configs" / "paper_original.toml"}"'))
-        sp = spec(load(check))
-    assert sp.survival is not None and len(sp.survival.scale) == 7
+    sp = spec(load(ROOT / "configs" / "basin_paper.toml"))
+    assert sp.slices[0].resolution == (100, 100) and sp.survival.samples * len(sp.survival.radii) >= 10_000
+    assert sp.stop_near and len(sp.survival.scale) == 7
 
 
 @pytest.mark.parametrize("name", ["compass", "kneed", "simplest", "knees_feet"])
