@@ -28,7 +28,9 @@ alone, so the final arrays are bitwise those of an uninterrupted run.
 ``DIR/chunks/manifest.json`` holds a hash of the config and the states: a
 changed config is refused. With several processes (``jax.distributed``), process
 ``k`` of ``P`` runs chunks ``i = k mod P`` on its local devices and process 0
-writes the outputs.
+writes the outputs. Without it, ``part=(k, P)`` does the same split between
+independent jobs (cores of one machine, a job array); a chunk some other job has
+written meanwhile is skipped, and the job that finds none missing writes them.
 """
 
 import hashlib
@@ -284,10 +286,13 @@ def gait_of(cfg: Config):
     return g
 
 
-def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=None) -> dict | None:
-    """Run (or resume) the basin study of ``cfg`` into ``out``. Returns the summary
-    once every chunk is done (and writes ``basin.npz``, ``summary.json`` and the
-    pictures), ``None`` if ``max_chunks`` new chunks were run and some remain."""
+def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=None,
+        part: tuple[int, int] | None = None) -> dict | None:
+    """Run (or resume) the basin study of ``cfg`` into ``out``: the missing chunks
+    ``i`` with ``i mod P = k``, ``(k, P) = part`` (default: this process of
+    ``jax.distributed``'s). Returns the summary once every chunk is done (and
+    writes ``basin.npz``, ``summary.json`` and the pictures), ``None`` if chunks
+    remain (``max_chunks`` reached, or other parts')."""
     from . import plots
 
     t_start = time.time()
@@ -303,14 +308,17 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     zs, group, group_names = states(sp, z_star)
     n_chunks = -(-len(zs) // sp.chunk)
     store = Store(out, digest(cfg, zs, z_star), n_chunks)
-    todo = [i for i in store.missing() if i % jax.process_count() == jax.process_index()]
+    k, n_parts = part or (jax.process_index(), jax.process_count())
+    todo = [i for i in store.missing() if i % n_parts == k]
     if max_chunks is not None:
         todo = todo[:max_chunks]
+    ran = []  # chunks run here: those written meanwhile by another job are skipped
+    which = (ran.append(i) or i for i in todo if not store.path(i).exists())
     bar = Progress(n_chunks, unit="chunk", label="basin", done=n_chunks - len(store.missing()),
                    scale=sp.chunk, rate_unit="IC/s", stream=stream)
     t_run, first, ics = time.time(), None, 0
     for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
-                           sp.chunk, sp.batch, devices=devices, which=todo, stop_near=sp.stop_near):
+                           sp.chunk, sp.batch, devices=devices, which=which, stop_near=sp.stop_near):
         store.save(i, r)
         first, ics = first or time.time() - t_run, ics + len(r.outcome)
         bar.update(1)
@@ -326,8 +334,8 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
         return None
     parts = [store.load(i) for i in range(n_chunks)]
     res = Result(*(np.concatenate([getattr(r, k) for r in parts]) for k in ARRAYS))
-    timing = {"wall_time_s": time.time() - t_start, "chunks_run": len(todo), "run_s": run_s,
-              "first_chunk_s": first, "ics_per_s": ics / run_s if todo else None}
+    timing = {"wall_time_s": time.time() - t_start, "chunks_run": len(ran), "run_s": run_s,
+              "first_chunk_s": first, "ics_per_s": ics / run_s if ran else None}
     summary = summarize(cfg, sp, gait, zs, group, group_names, res, timing, len(devices))
     arrays = {"states": zs, "outcome": res.outcome, "survived": res.survived,
               "failed_step": res.failed_step, "final_state": res.z, "group": group,

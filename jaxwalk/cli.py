@@ -128,10 +128,16 @@ def cmd_basin(args) -> int:
 
     if args.max_chunks is not None and args.max_chunks < 1:
         raise ConfigError(f"--max-chunks: must be >= 1, got {args.max_chunks}")
+    part = None
+    if args.part is not None:
+        k, _, n = args.part.partition("/")
+        if not (k.isdigit() and n.isdigit() and int(k) < int(n)):
+            raise ConfigError(f"--part: expected K/P with 0 <= K < P (e.g. 0/2), got {args.part!r}")
+        part = (int(k), int(n))
     cfg = load(args.config, tuple(args.set))
     basin.spec(cfg)  # config errors before any compiling
     out = _out(args, "basin")
-    s = basin.run(cfg, out, max_chunks=args.max_chunks)
+    s = basin.run(cfg, out, max_chunks=args.max_chunks, part=part)
     if s is None:
         print(f"basin: stopped with chunks left; run the same command again to resume -> {out}")
         return 0
@@ -195,6 +201,8 @@ def parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="output folder (default out/<config>/basin); rerun to resume")
     sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
+    sp.add_argument("--part", metavar="K/P", help="run only the chunks i with i mod P = K (split a run "
+                    "over independent jobs; the one that finds no chunk missing writes the outputs)")
     sp.set_defaults(fn=cmd_basin)
     sp = sub.add_parser("params", help="list a model's parameters, defaults and bounds")
     sp.add_argument("model")

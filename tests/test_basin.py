@@ -208,6 +208,21 @@ def test_interrupted_and_resumed_run_ends_with_the_same_arrays(cli_run):
     assert all(np.array_equal(ref[k], got[k]) for k in ref)
 
 
+def test_a_run_split_into_parts_ends_with_the_same_arrays(cli_run, capsys):
+    cfg, ref = str(cli_run / "basin.toml"), _arrays(cli_run / "full")
+    out = cli_run / "parts"
+    assert main(["basin", cfg, "--out", str(out), "--part", "1/2"]) == 0  # chunk 1 of 0, 1, 2
+    assert sorted(f.name for f in (out / "chunks").glob("chunk_*.npz")) == ["chunk_000001.npz"]
+    assert "chunks left" in capsys.readouterr().out
+    assert main(["basin", cfg, "--out", str(out), "--part", "0/2"]) == 0  # the last part writes
+    s = json.loads((out / "summary.json").read_text())
+    assert s["chunks_run"] == 2
+    got = _arrays(out)
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+    assert main(["basin", cfg, "--out", str(out), "--part", "2/2"]) == 2
+    assert "--part: expected K/P" in capsys.readouterr().err
+
+
 def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):
     out = cli_run / "changed"
     shutil.copytree(cli_run / "full" / "chunks", out / "chunks")
