@@ -313,12 +313,18 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     if max_chunks is not None:
         todo = todo[:max_chunks]
     ran = []  # chunks run here: those written meanwhile by another job are skipped
-    which = (ran.append(i) or i for i in todo if not store.path(i).exists())
+
+    def which():
+        for i in todo:
+            if not store.path(i).exists():
+                ran.append(i)
+                yield i
+
     bar = Progress(n_chunks, unit="chunk", label="basin", done=n_chunks - len(store.missing()),
                    scale=sp.chunk, rate_unit="IC/s", stream=stream)
     t_run, first, ics = time.time(), None, 0
     for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
-                           sp.chunk, sp.batch, devices=devices, which=which, stop_near=sp.stop_near):
+                           sp.chunk, sp.batch, devices=devices, which=which(), stop_near=sp.stop_near):
         store.save(i, r)
         first, ics = first or time.time() - t_run, ics + len(r.outcome)
         bar.update(1)

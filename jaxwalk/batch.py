@@ -60,6 +60,11 @@ OUTCOME = {n: i for i, n in enumerate(OUTCOMES)}
 IDLE = CODE["nonfinite"]  # prior status given to lanes that must not move
 
 
+def within(z, z_star, tol):
+    """``|z - z*|_inf < tol`` per lane, ``(..., s) -> (...)`` (NumPy or JAX arrays)."""
+    return abs(z - z_star).max(axis=-1) < tol
+
+
 def step_from(model: HybridModel, z: Array, status: Array, p, solver: Solver) -> tuple[Array, StepInfo]:
     """``jaxwalk.step`` given the lane's status so far, ``(s,), () -> (s,), info``:
     a lane whose status is not ``OK`` integrates nothing and keeps ``z``."""
@@ -78,8 +83,7 @@ def advance(model: HybridModel, zs: Array, status: Array, done: Array, p, solver
     one = jax.vmap(lambda z, st: step_from(model, z, st, p, solver))
 
     def walking(z, st, k):
-        near = (k > 0) & (jnp.max(jnp.abs(z - z_star), axis=-1) < stop_tol)
-        return (st == OK) & (k < steps) & ~near
+        return (st == OK) & (k < steps) & ~((k > 0) & within(z, z_star, stop_tol))
 
     def cond(carry):
         j, z, st, k = carry
@@ -112,7 +116,7 @@ class Result(eqx.Module):
 
 def classify(z, status, done, z_star, tol) -> Result:
     """Outcomes of finished lanes (NumPy: exact, no compile)."""
-    near = np.max(np.abs(z - np.asarray(z_star)), axis=-1) < tol
+    near = within(z, np.asarray(z_star), tol)
     ok = status == OK
     outcome = np.where(ok, np.where(near, OUTCOME["converged"], OUTCOME["not_converged"]),
                        status + (len(OUTCOMES) - len(STATUSES)))
@@ -163,9 +167,9 @@ def run_states(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, to
     put = lambda a: jax.device_put(a, sharding)
     stop_tol = tol if stop_near else 0.0
     args = (p, jnp.asarray(steps), jnp.asarray(rounds), jnp.asarray(z_star), jnp.asarray(stop_tol))
-    near = lambda: (k[:n] > 0) & (np.max(np.abs(z[:n] - z_star), axis=-1) < stop_tol)
     while True:
-        live = np.flatnonzero((st[:n] == OK) & (k[:n] < steps) & ~near())[:batch]
+        stopped = (k[:n] > 0) & within(z[:n], z_star, stop_tol)
+        live = np.flatnonzero((st[:n] == OK) & (k[:n] < steps) & ~stopped)[:batch]
         if live.size == 0:
             break
         idx = np.concatenate([live, np.full(batch - live.size, n)])
