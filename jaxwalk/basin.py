@@ -310,6 +310,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     store = Store(out, digest(cfg, zs, z_star), n_chunks)
     k, n_parts = part or (jax.process_index(), jax.process_count())
     todo = [i for i in store.missing() if i % n_parts == k]
+    n_mine, n_left = len(range(k, n_chunks, n_parts)), len(todo)
     if max_chunks is not None:
         todo = todo[:max_chunks]
     ran = []  # chunks run here: those written meanwhile by another job are skipped
@@ -320,7 +321,8 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
                 ran.append(i)
                 yield i
 
-    bar = Progress(n_chunks, unit="chunk", label="basin", done=n_chunks - len(store.missing()),
+    label = "basin" if n_parts == 1 else f"basin part {k}/{n_parts}"  # counts its own chunks
+    bar = Progress(n_mine, unit="chunk", label=label, done=n_mine - n_left,
                    scale=sp.chunk, rate_unit="IC/s", stream=stream)
     t_run, first, ics = time.time(), None, 0
     for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,

@@ -7,7 +7,9 @@ import time
 class Progress:
     """``bar = Progress(total, unit="chunk", scale=..., label=...)``; ``bar.update(k,
     note="")`` after each unit of work (``k`` new units); ``bar.close()``.
-    ``scale`` converts units to the rate's unit (e.g. initial conditions per chunk)."""
+    ``scale`` converts units to the rate's unit (e.g. initial conditions per chunk).
+    Rate and ETA are measured from the first update on once there are two (the
+    first unit usually includes compiling), from the start before that."""
 
     def __init__(self, total: int, unit: str = "it", label: str = "", done: int = 0,
                  scale: float = 1.0, rate_unit: str | None = None, stream=None, width: int = 24):
@@ -15,17 +17,22 @@ class Progress:
         self.scale, self.rate_unit = scale, rate_unit or f"{unit}/s"
         self.stream = stream or sys.stderr
         self.width, self.start, self.start_done = width, time.time(), done
+        self.first = None  # (time, done) at the first update
         self._draw("")
 
     def update(self, k: int = 1, note: str = ""):
         self.done += k
+        if self.first is None:
+            self.first = (time.time(), self.done)
         self._draw(note)
 
     def _draw(self, note: str):
         frac = self.done / self.total if self.total else 1.0
         fill = int(round(self.width * frac))
-        dt = time.time() - self.start
-        new = self.done - self.start_done
+        t0, d0 = (self.start, self.start_done)
+        if self.first is not None and self.done > self.first[1]:
+            t0, d0 = self.first
+        dt, new = time.time() - t0, self.done - d0
         rate = new * self.scale / dt if dt > 0 and new > 0 else 0.0
         eta = (self.total - self.done) * dt / new if new > 0 else float("nan")
         eta_s = f"{eta:5.0f}s" if eta == eta else "    ?"

@@ -14,7 +14,7 @@ STATUSES = (
     "hyperextension",  # a knee bent backwards
     "guard_order",  # the domain's exit guard was already past on entry
     "time_limit",  # the domain ran past its time limit
-    "solver_failed",  # the ODE solver or event root find failed
+    "solver_failed",  # the ODE solver, or the root find of a guard crossing, failed
     "nonfinite",  # a NaN or inf appeared
 )
 CODE = {name: i for i, name in enumerate(STATUSES)}

@@ -104,16 +104,43 @@ def test_failed_lanes_in_a_batch_cost_no_steps_after_failure_and_do_not_poison_o
     np.testing.assert_allclose(z1[1], zs[1])  # a failed step returns its input
 
 
-def test_a_failure_that_starts_at_zero_and_goes_negative_fires_at_entry():
+@pytest.mark.parametrize("t0", [0.0, 0.6, 7.0])
+def test_a_failure_that_starts_at_zero_and_goes_negative_fires_at_entry(t0):
     """After heel-strike the kneed walker's trailing knee unlocks at zero angle; if
     it is pushed backwards it hyperextends at once (a named failure at ~arm_time,
-    not a NaN from the event root find); pushed forwards it flexes and walks on."""
+    not a NaN or a failed event root find); pushed forwards it flexes and walks on.
+    Entry times away from 0 (a domain entered mid-step) pin down that the event's
+    root find converges where float64 resolves t only to ~1e-16 |t|."""
     from jaxwalk.models import kneed
 
     m, p, g = gait("kneed")
     x0 = kneed.LOCKED_DOMAIN.reset(m.MODEL.section.embed(g.z, p), p)
-    bad = jw.flow(kneed.UNLOCKED_DOMAIN, 0.0, x0.at[5].add(-1.0), p, TIGHT)
+    bad = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(-1.0), p, TIGHT)
     assert jw.STATUSES[int(bad.status)] == "hyperextension"
-    assert 0.0 < float(bad.t) <= TIGHT.arm_time and bool(jnp.all(jnp.isfinite(bad.x)))
-    good = jw.flow(kneed.UNLOCKED_DOMAIN, 0.0, x0.at[5].add(1.0), p, TIGHT)
-    assert jw.STATUSES[int(good.status)] == "ok" and float(good.t) > 0.1
+    assert 0.0 < float(bad.t) - t0 <= TIGHT.arm_time * (1 + 1e-9)
+    assert bool(jnp.all(jnp.isfinite(bad.x)))
+    good = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(1.0), p, TIGHT)
+    assert jw.STATUSES[int(good.status)] == "ok" and float(good.t) - t0 > 0.1
+
+
+def test_a_failure_whose_root_find_does_not_converge_is_still_named():
+    """Newton cannot converge on a cube-root crossing (each step overshoots by 2x).
+    A failure crossing that way is still that failure, in the step where it
+    crossed; a guard crossing that way is solver_failed (its exact time is needed
+    for the reset), never a silently located exit."""
+    from jaxwalk.hybrid.domain import Domain
+
+    def field(t, x, entry, p):
+        return jnp.array([x[1], 0.0])
+
+    cusp = lambda t, x, entry, p: -jnp.cbrt(t - 0.3)  # > 0 before t = 0.3
+    later = lambda t, x, entry, p: 1.0 - t
+    ident = lambda x, p: x
+    x0 = jnp.array([0.0, 1.0])
+    failing = Domain("d", ("q",), field, later, ident, failures=(("fall", cusp),))
+    f = jw.flow(failing, 0.0, x0, None, TIGHT)
+    assert jw.STATUSES[int(f.status)] == "fall"
+    assert 0.0 < float(f.t) <= 1.0 and bool(jnp.all(jnp.isfinite(f.x)))
+    guarded = Domain("d", ("q",), field, cusp, ident, failures=(("fall", later),))
+    g = jw.flow(guarded, 0.0, x0, None, TIGHT)
+    assert jw.STATUSES[int(g.status)] == "solver_failed"
