@@ -64,11 +64,7 @@ class Flow(eqx.Module):
 
 def _armed(f, i: int, sign: float, arm_time: float):
     """Event condition ``i``: ``f`` armed by the ramp, divided by its scale, in
-    seconds of ramp (times ``arm_time``). The event's Newton stops when both its
-    step in t and the condition are below ``event_tol``; inside the arming window
-    the ramp's slope is ``1 / arm_time``, so unscaled the condition would move by
-    ``ulp(t) / arm_time`` (1e-10 at t = 0.5) between adjacent floats and could
-    never meet 1e-13. Scaled, the slope there is 1 and the t test decides."""
+    seconds of ramp (times ``arm_time``; why: the comment on ``scales`` in flow)."""
 
     def cond(t, y, args, **kwargs):
         entry, p, scales = args
@@ -102,11 +98,12 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     active = status == OK
     t1 = jnp.where(active, t0 + domain.max_duration, t0)
 
-    # Each condition is divided by max(1, |its value at entry|) (and, in _armed,
-    # multiplied by arm_time): the event's Newton also stops on |value| < event_tol,
-    # which a guard in newtons (rounding ~1e-13 N) or the steep ramp would never
-    # meet. A positive constant changes neither the event time nor, at the root,
-    # its derivative.
+    # The event's Newton stops when both its step in t and |value| are below
+    # event_tol. So each condition is divided by max(1, |its value at entry|) (a
+    # guard in newtons rounds at ~1e-13 N) and, in _armed, multiplied by arm_time:
+    # in the arming window the ramp's slope is 1 / arm_time, and unscaled the value
+    # would move by ulp(t) / arm_time (1e-10 at t = 0.5) between adjacent floats of
+    # t. A positive constant changes neither the event time nor its derivative.
     scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.stack(at_entry))))
     scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
     conds = tuple(
@@ -140,7 +137,7 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     # find then failed to converge (a kink, e.g. the minimum of two contact forces):
     # which failure, and in which step, is known; its time only to within that step.
     # A guard needs its exact time (its reset follows), so there it is solver_failed.
-    crossed = fired | ((sol.result != dfx.RESULTS.successful) & jnp.any(jnp.stack(mask)))
+    crossed = (sol.result != dfx.RESULTS.successful) & jnp.any(jnp.stack(mask))  # fired or not
     out = jnp.where(sol.result == dfx.RESULTS.successful, CODE["time_limit"], CODE["solver_failed"])
     for (name, _), m in reversed(list(zip(domain.failures, mask[1:]))):
         out = jnp.where(crossed & m, CODE[name], out)

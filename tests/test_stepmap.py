@@ -117,6 +117,7 @@ def test_a_failure_that_starts_at_zero_and_goes_negative_fires_at_entry(t0):
     x0 = kneed.LOCKED_DOMAIN.reset(m.MODEL.section.embed(g.z, p), p)
     bad = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(-1.0), p, TIGHT)
     assert jw.STATUSES[int(bad.status)] == "hyperextension"
+    # (1 + 1e-9): t - t0 rounds at ulp(7.0) ~ 1e-15 = 1e-9 arm_time
     assert 0.0 < float(bad.t) - t0 <= TIGHT.arm_time * (1 + 1e-9)
     assert bool(jnp.all(jnp.isfinite(bad.x)))
     good = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(1.0), p, TIGHT)
