@@ -211,14 +211,16 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _compilation_cache():
-    """Keep compiled programs on disk (a 5-domain biped's derivatives take minutes
-    to compile): ``$JAXWALK_CACHE`` (default ``~/.cache/jaxwalk/xla``; empty: off)."""
+    """Keep every compiled program on disk, however fast it compiled (a run has
+    a hundred small ones besides the step map): ``$JAXWALK_CACHE`` (default
+    ``~/.cache/jaxwalk/xla``; empty: off)."""
     import jax
 
     path = os.environ.get("JAXWALK_CACHE", str(Path.home() / ".cache" / "jaxwalk" / "xla"))
     if path and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
 def main(argv=None) -> int:

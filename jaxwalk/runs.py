@@ -114,7 +114,7 @@ def fixedpoint(cfg: Config):
     fp = cfg.settings["fixedpoint"]
     t = time.time()
     gait = find_gait(model, cfg.initial, p, solver, fp["tol"], fp["max_iter"])
-    z1, info = step_jit(model, gait.z, p, solver)
+    info = gait.info
     eig = eigenvalues(gait.jacobian)
     status = gait_status(gait, fp["tol"])
     summary = {

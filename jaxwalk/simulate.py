@@ -10,6 +10,12 @@ reads ``f + ramp`` (so one that starts at zero and goes negative fires at once,
 at a root the event's Newton can find: the armed functions are continuous).
 Entry states are checked explicitly too. A lane that has failed runs its
 remaining domains with ``t1 = t0``, i.e. at no cost.
+
+A model with a mode table (:class:`jaxwalk.hybrid.Modes`, the biped's) runs its
+step as one ``lax.fori_loop`` over the domains around a single ``diffeqsolve``
+(:func:`flow_mode`): the dynamics are traced once per use site, whatever the
+number of domains, and its failures are one condition (their least armed
+value) beside the guard. Models without one run one :func:`flow` per domain.
 """
 
 import diffrax as dfx
@@ -50,6 +56,16 @@ class Solver(eqx.Module):
 
     def replace(self, **kw) -> "Solver":
         return Solver(**{**{f: getattr(self, f) for f in self.__dataclass_fields__}, **kw})
+
+
+def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=None):
+    """The one ``diffeqsolve`` call of every flow: the solver's method, tolerances,
+    step limit and adjoint; never throws (the result code becomes a status)."""
+    controller = dfx.PIDController(rtol=solver.rtol, atol=solver.atol,
+                                   **({} if norm is None else {"norm": norm}))
+    return dfx.diffeqsolve(term, METHODS[solver.method](), t0, t1, None, x0, args, saveat=saveat,
+                           stepsize_controller=controller, event=event, max_steps=solver.max_steps,
+                           adjoint=ADJOINTS[solver.adjoint](), throw=False)
 
 
 class Flow(eqx.Module):
@@ -115,21 +131,7 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
         direction=tuple(False for _ in conds),
     )
     term = dfx.ODETerm(lambda t, x, args: domain.vector_field(t, x, *args[:2]))
-    sol = dfx.diffeqsolve(
-        term,
-        METHODS[solver.method](),
-        t0,
-        t1,
-        None,
-        x0,
-        (entry, p, scales),
-        saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=dfx.PIDController(rtol=solver.rtol, atol=solver.atol),
-        event=event,
-        max_steps=solver.max_steps,
-        adjoint=ADJOINTS[solver.adjoint](),
-        throw=False,
-    )
+    sol = _solve(term, t0, t1, x0, (entry, p, scales), solver, dfx.SaveAt(t1=True), event)
     t, x = sol.ts[-1], sol.ys[-1]
     fired = sol.result == dfx.RESULTS.event_occurred
     mask = sol.event_mask
@@ -165,8 +167,127 @@ class StepInfo(eqx.Module):
     first: int = eqx.field(static=True, default=0)  # cycle index of the first domain
 
 
+class _ActiveRMS(eqx.Module):
+    """The RMS norm over a domain's own ``n`` state components of a padded state
+    (its padding is zero): what ``optimistix.rms_norm`` gives on the unpadded one."""
+
+    n: Array
+
+    def __call__(self, x):
+        return optx.two_norm(x) / jnp.sqrt(self.n)
+
+
+def _mode_guard(t, y, args, **kwargs):
+    """The guard of a domain of a mode table, armed and scaled as :func:`_armed`."""
+    modes, d, memory, p, scales, t0, arm_time = args
+    g, f = modes.conditions(d, t, y, memory, p)
+    ramp = jnp.maximum(0.0, 1.0 - (t - t0) / arm_time)
+    return arm_time * _armed_values(g, f, scales, ramp)[0]
+
+
+def _mode_failures(t, y, args, **kwargs):
+    """The least of a domain's armed, scaled failures: one condition for all of
+    them (the first to cross; which one, the caller finds at the end). Apart from
+    the guard, whose arming starts it at or below zero: inside the minimum that
+    would hide a failure crossing in the first step."""
+    modes, d, memory, p, scales, t0, arm_time = args
+    g, f = modes.conditions(d, t, y, memory, p)
+    ramp = jnp.maximum(0.0, 1.0 - (t - t0) / arm_time)
+    return arm_time * jnp.min(_armed_values(g, f, scales, ramp)[1:])
+
+
+def _armed_values(g, f, scales, ramp):
+    return jnp.concatenate([jnp.reshape(g, (1,)), f]) / scales + jnp.concatenate(
+        [-jnp.reshape(ramp, (1,)), jnp.broadcast_to(ramp, f.shape)])
+
+
+def _first(names, values, tol) -> Array:
+    """Code of the first failure in ``names`` with its value below ``-tol``, else OK."""
+    status = jnp.asarray(OK)
+    for i in reversed(range(len(names))):
+        status = jnp.where(values[i] < -tol, CODE[names[i]], status)
+    return status
+
+
+def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
+    """:func:`flow` for domain ``d`` (traced) of a mode table; ``x0`` padded.
+
+    Two event conditions: the guard, and the least armed value of the failures
+    (the dynamics are traced into them whatever the number of failures, and the
+    first failure to cross ends the domain). At the end the conditions are
+    evaluated once more: the least failure names the failure."""
+    t0 = jnp.asarray(t0, float)
+    tol, names = solver.failure_tol, modes.failures
+    memory = modes.enter(d, t0, x0, p)
+    g0, f0 = modes.conditions(d, t0, x0, memory, p)
+    status = _first(names, f0, tol)  # entry checks: the first failure violated, then the guard
+    status = jnp.where((status == OK) & (g0 < -tol), CODE["guard_order"], status)
+    status = jnp.where(prior != OK, prior, status)
+    active = status == OK
+    t1 = jnp.where(active, t0 + modes.max_duration, t0)
+    # scaled by max(1, |value at entry|) (see flow)
+    scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.concatenate([g0[None], f0]))))
+    scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
+    event = dfx.Event((_mode_guard, _mode_failures),
+                      root_finder=optx.Newton(rtol=solver.event_tol, atol=solver.event_tol),
+                      direction=(False, False))
+    term = dfx.ODETerm(lambda t, x, args: args[0].vector_field(args[1], t, x, args[2], args[3]))
+    n = jnp.asarray(2.0 * jnp.asarray(modes.dims)[d], float)
+    sol = _solve(term, t0, t1, x0, (modes, d, memory, p, scales, t0, solver.arm_time), solver,
+                 dfx.SaveAt(t1=True), event, _ActiveRMS(n))
+    t, x = sol.ts[-1], sol.ys[-1]
+    g, f = modes.conditions(d, t, x, memory, p)
+    ramp = jnp.maximum(0.0, 1.0 - (t - t0) / solver.arm_time)
+    which = jnp.argmin(_armed_values(g, f, scales, ramp)[1:])  # the failure that crossed
+    named = jnp.asarray(CODE["solver_failed"])
+    for i in reversed(range(len(names))):
+        named = jnp.where(which == i, CODE[names[i]], named)
+    fired = sol.result == dfx.RESULTS.event_occurred
+    guard, failed = sol.event_mask
+    # a failure that crossed in the last step is named even if its root find did
+    # not converge; a guard needs its exact time (its reset follows): solver_failed
+    crossed = (sol.result != dfx.RESULTS.successful) & (guard | failed)
+    out = jnp.where(sol.result == dfx.RESULTS.successful, CODE["time_limit"], CODE["solver_failed"])
+    out = jnp.where(crossed & failed, named, out)
+    out = jnp.where(fired & guard, OK, out)
+    late = _first(names, f, tol)  # a failure still standing at the guard or the time limit
+    out = jnp.where((out == OK) | ((out == CODE["time_limit"]) & (late != OK)), late, out)
+    out = jnp.where(jnp.all(jnp.isfinite(x)) & jnp.isfinite(t), out, CODE["nonfinite"])
+    status = jnp.where(active, out, status)
+    return Flow(t, x, status, Entry(t0, x0, memory), sol.stats["num_steps"])
+
+
+def _through_modes(model: HybridModel, x: Array, p, solver: Solver, first: int, status):
+    """:func:`_through` on the model's mode table: one ``fori_loop`` over the
+    domains ``first ... k-1`` around one ``diffeqsolve``."""
+    modes, k = model.modes, len(model.domains)
+    xp = modes.pad(x, first)
+    zeros = jnp.zeros(k - first)
+    states = jnp.zeros((k - first, xp.shape[0]))
+
+    def body(i, carry):
+        t, x, status, failed, t_entry, durations, x_entry, x_exit, nsteps = carry
+        f = flow_mode(modes, i, t, x, p, solver, status)
+        j = i - first
+        failed = jnp.where((status == OK) & (f.status != OK), i, failed)
+        carry = (f.t, modes.reset(i, f.x, p), f.status, failed, t_entry.at[j].set(t),
+                 durations.at[j].set(f.t - t), x_entry.at[j].set(x), x_exit.at[j].set(f.x),
+                 nsteps.at[j].set(f.num_steps))
+        return carry
+
+    init = (jnp.asarray(0.0), xp, status, jnp.where(status == OK, -1, first), zeros, zeros,
+            states, states, jnp.zeros(k - first, int))
+    _, _, status, failed, t_entry, durations, x_entry, x_exit, nsteps = jax.lax.fori_loop(
+        first, k, body, init)
+    unpad = lambda xs: tuple(modes.unpad(xs[j], first + j) for j in range(k - first))
+    info = StepInfo(status, failed, t_entry, durations, unpad(x_entry), unpad(x_exit), nsteps, first)
+    return info.x_exit[-1], info
+
+
 def _through(model: HybridModel, x: Array, p, solver: Solver, first: int, status):
     """Flow from domain ``first`` (entry state ``x``) to the end of the cycle."""
+    if model.modes is not None:
+        return _through_modes(model, x, p, solver, first, status)
     t = jnp.asarray(0.0)
     failed = jnp.where(status == OK, -1, first)
     t_entry, durations, x_entry, x_exit, nsteps = [], [], [], [], []
@@ -244,7 +365,11 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
         if i > int(info.failed_domain) >= 0:
             break
         ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
-        xs = _dense(domain, t0, info.x_entry[j], ts, p, solver)
+        if model.modes is None:
+            xs = _dense(domain, t0, info.x_entry[j], ts, p, solver)
+        else:  # one program for every domain
+            xs = _dense_mode(model.modes, jnp.asarray(i), t0, model.modes.pad(info.x_entry[j], i), ts, p, solver)
+            xs = jax.vmap(lambda x: model.modes.unpad(x, i))(xs)
         entry = domain.entry(t0, info.x_entry[j], p)
         outs = {} if domain.outputs is None else jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
         out.append((i, ts, xs, outs))
@@ -255,18 +380,13 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
 def _dense(domain: Domain, t0, x0, ts, p, solver: Solver):
     entry = domain.entry(t0, x0, p)
     term = dfx.ODETerm(lambda t, x, args: domain.vector_field(t, x, *args))
-    sol = dfx.diffeqsolve(
-        term,
-        METHODS[solver.method](),
-        t0,
-        ts[-1],
-        None,
-        x0,
-        (entry, p),
-        saveat=dfx.SaveAt(ts=ts),
-        stepsize_controller=dfx.PIDController(rtol=solver.rtol, atol=solver.atol),
-        max_steps=solver.max_steps,
-        adjoint=ADJOINTS[solver.adjoint](),
-        throw=False,
-    )
-    return sol.ys
+    return _solve(term, t0, ts[-1], x0, (entry, p), solver, dfx.SaveAt(ts=ts)).ys
+
+
+@eqx.filter_jit
+def _dense_mode(modes, d, t0, x0, ts, p, solver: Solver):
+    """:func:`_dense` for domain ``d`` (traced) of a mode table; padded states."""
+    memory = modes.enter(d, t0, x0, p)
+    term = dfx.ODETerm(lambda t, x, args: args[0].vector_field(args[1], t, x, args[2], args[3]))
+    return _solve(term, t0, ts[-1], x0, (modes, d, memory, p), solver, dfx.SaveAt(ts=ts),
+                  norm=_ActiveRMS(2.0 * jnp.asarray(modes.dims)[d])).ys

@@ -58,3 +58,23 @@ def test_flat_ground_controlled_symmetries_gait_is_the_sloped_gait_rotated(name,
     np.testing.assert_allclose(flat.z, sloped.z - shift, atol=1e-9)
     np.testing.assert_allclose(np.sort(np.abs(eigenvalues(flat.jacobian))),
                                np.sort(np.abs(eigenvalues(sloped.jacobian))), atol=1e-7)
+
+
+def test_host_newton_takes_optimistix_newtons_iterates():
+    """find_gait's Newton (from the host, on the one compiled (dP/dz, P) program)
+    is optimistix.Newton with the same tolerances and stopping rule: from the same
+    guess it ends at the same fixed point, to rounding, after the same number of
+    iterations (the design's differentiable fixed_point still runs optimistix)."""
+    import jax
+
+    from jaxwalk.analysis.fixedpoint import newton
+    from jaxwalk.analysis.sensitivity import fixed_point
+
+    m, p, tight = gait("compass")
+    z0 = tight.z + jnp.array([2e-3, -1e-2, 1e-2])
+    from conftest import TIGHT
+
+    z, iters, _ = newton(m.MODEL, z0, p, TIGHT, tol=1e-10)
+    z_optx, n_optx = jax.jit(lambda z0: fixed_point(m.MODEL, z0, p, TIGHT, 1e-10))(z0)
+    assert int(iters) == int(n_optx) and 2 <= int(iters) < 40
+    assert float(jnp.max(jnp.abs(z - z_optx))) < 1e-12

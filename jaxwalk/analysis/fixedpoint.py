@@ -1,8 +1,10 @@
 """Periodic gaits: fixed points of the step map and their stability.
 
-Newton (``optimistix.Newton``, Jacobian by forward mode through the event solves;
-:func:`jaxwalk.analysis.sensitivity.fixed_point`) on ``F(z) = P(z) - z`` in the section's free coordinates; eigenvalues of
-``dP/dz`` at the fixed point by ``jax.jacfwd``. A gait is *converged* when the
+Newton on ``F(z) = P(z) - z`` in the section's free coordinates, driven from the
+host on one compiled program that returns ``(dP/dz, P(z), info)`` (``jax.jacfwd``
+through the event solves): the same program gives the eigenvalues of ``dP/dz`` at
+the fixed point. (:func:`jaxwalk.analysis.sensitivity.fixed_point` is the
+differentiable one, for the design.) A gait is *converged* when the
 residual ``|P(z) - z|_inf`` is below ``tol`` and the step itself ends ``ok``.
 """
 
@@ -13,9 +15,8 @@ import numpy as np
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
-from ..simulate import Solver, step
+from ..simulate import Solver, StepInfo, step
 from ..status import OK, name
-from .sensitivity import fixed_point
 
 
 class Gait(eqx.Module):
@@ -24,9 +25,7 @@ class Gait(eqx.Module):
     status: Array  # step status at z
     iterations: Array
     jacobian: Array  # (s, s)
-
-
-_fixed_point = eqx.filter_jit(fixed_point)
+    info: StepInfo  # of the step from z
 
 
 @eqx.filter_jit
@@ -44,16 +43,44 @@ def linearise(model: HybridModel, z: Array, p, solver: Solver):
     return _jacobian(model, z, p, solver.replace(adjoint="forward"))
 
 
+def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10, max_iter: int = 40):
+    """Newton on ``F(z) = P(z) - z`` from the host, on the one compiled program
+    :func:`linearise` (``(dP/dz, P(z), info)``) that also gives the eigenvalues: no
+    Newton program of its own. The iteration and its stopping rule are
+    ``optimistix.Newton(rtol=tol/100, atol=tol/100)``'s (Cauchy termination: the
+    last step below ``atol + rtol |z|`` and ``|F|`` below ``atol``, max-norm).
+
+    Returns ``(z, iterations, (J, P(z), info) at z)``; ``z`` is ``z0`` where an
+    iterate left the gait (a failed step) or stopped being finite."""
+    eps = tol * 1e-2
+    z = np.asarray(z0, float)
+    lin = linearise(model, jnp.asarray(z), p, solver)
+    for k in range(max_iter):
+        J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
+        f = z1 - z
+        if int(info.status) != OK or not np.all(np.isfinite(f)) or not np.all(np.isfinite(J)):
+            z = np.asarray(z0, float)
+            return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
+        try:
+            diff = np.linalg.solve(J - np.eye(z.shape[0]), -f)
+        except np.linalg.LinAlgError:
+            return jnp.asarray(z), k, lin
+        small = np.max(np.abs(diff) / (eps + eps * np.abs(z))) < 1 and np.max(np.abs(f)) < eps
+        z = z + diff
+        lin = linearise(model, jnp.asarray(z), p, solver)
+        if small:
+            return jnp.asarray(z), k + 1, lin
+    return jnp.asarray(z), max_iter, lin
+
+
 def find_gait(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
               max_iter: int = 40) -> Gait:
-    """Newton from ``z0``. Never raises for a bad guess: read ``status``/``residual``."""
+    """Newton from ``z0`` (:func:`newton`). Never raises for a bad guess: read
+    ``status``/``residual``."""
     solver = solver.replace(adjoint="forward")
-    z, iters = _fixed_point(model, jnp.asarray(z0, float), p, solver, tol, max_iter)
-    if not bool(jnp.all(jnp.isfinite(z))):
-        z = jnp.asarray(z0, float)
-    J, z1, info = linearise(model, z, p, solver)
+    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter)
     residual = jnp.where(info.status == OK, jnp.max(jnp.abs(z1 - z)), jnp.inf)
-    return Gait(z, residual, info.status, iters, J)
+    return Gait(z, residual, info.status, jnp.asarray(iters), J, info)
 
 
 def eigenvalues(J) -> np.ndarray:

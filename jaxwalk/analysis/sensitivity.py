@@ -23,7 +23,7 @@ import optimistix as optx
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
-from ..simulate import Solver, _dense, step
+from ..simulate import Solver, _dense, _dense_mode, step
 from ..status import OK
 
 GENERIC = {
@@ -86,6 +86,8 @@ def samples(model: HybridModel, info, p, solver: Solver, n: int):
     """``{domain: (ts (n,), outputs dict of (n, ...))}`` along the step ``info``
     (differentiable: dense solves in forward mode); the outputs include each
     failure function as ``margin_<name>``."""
+    if model.modes is not None:
+        return _mode_samples(model, info, p, solver, n)
     out = {}
     for j, d in enumerate(model.domains[info.first:]):
         t0, dur = info.t_entry[j], info.durations[j]
@@ -98,6 +100,33 @@ def samples(model: HybridModel, info, p, solver: Solver, n: int):
             return {**o, **{f"margin_{n}": f(t, x, entry, p) for n, f in d.failures}}
 
         out[d.name] = (ts, jax.vmap(outputs)(ts, xs))
+    return out
+
+
+def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
+    """:func:`samples` on a mode table: one dense solve, ``vmap``-ed over the
+    step's domains, and the failure margins from the table's conditions."""
+    modes, first = model.modes, info.first
+    idx = range(first, len(model.domains))
+    ts = info.t_entry[:, None] + info.durations[:, None] * jnp.linspace(0.0, 1.0, n)[None, :]
+    x0 = jnp.stack([modes.pad(info.x_entry[j], i) for j, i in enumerate(idx)])
+    ds = jnp.arange(first, len(model.domains))
+    dense = jax.vmap(lambda d, t0, x, t: _dense_mode(modes, d, t0, x, t, p, solver))
+    xs = dense(ds, info.t_entry, x0, ts)  # (k, n, 2N)
+
+    def margins(d, t0, x_in, t, x):
+        memory = modes.enter(d, t0, x_in, p)
+        return modes.conditions(d, t, x, memory, p)[1]
+
+    fs = jax.vmap(jax.vmap(margins, (None, None, None, 0, 0)))(ds, info.t_entry, x0, ts, xs)  # (k, n, F)
+    out = {}
+    for j, i in enumerate(idx):
+        d = model.domains[i]
+        x = jax.vmap(lambda x_: modes.unpad(x_, i))(xs[j])
+        entry = d.entry(info.t_entry[j], info.x_entry[j], p)
+        o = {} if d.outputs is None else jax.vmap(lambda t, x_: d.outputs(t, x_, entry, p))(ts[j], x)
+        o.update({f"margin_{f}": fs[j, :, modes.failures.index(f)] for f, _ in d.failures})
+        out[d.name] = (ts[j], o)
     return out
 
 

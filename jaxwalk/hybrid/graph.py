@@ -16,6 +16,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .domain import Domain
+from .modes import Modes
 
 
 class Section(eqx.Module):
@@ -47,6 +48,7 @@ class HybridModel(eqx.Module):
     advance: Callable  # (StepInfo of a step, p) -> (2,) new stance contact - old one
     weight: Callable | None = None  # p -> total weight m g [N]
     measures: Measures | None = None
+    modes: Modes | None = None  # the domains as one table: the step is one small program
 
     @property
     def domain_names(self) -> tuple[str, ...]:

@@ -60,10 +60,17 @@ the pinned toe having to pull).
 guard, ``z = (th_st, th_nst, th_nsf, thd_st, thd_nst, thd_nsc, thd_nsf)``
 (``th_nsc = th_nst`` there). :func:`advance` (new stance heel - old one) reads
 the heel-strike state from the step's ``StepInfo``.
+
+``MODEL.modes`` (:class:`Cycle`) is the same robot once more, as one mode table
+over the six link angles (:mod:`jaxwalk.hybrid.modes`): what the step map runs.
+The per-domain definitions above are its readable specification, and
+``tests/test_modes.py`` holds the two equal.
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..control import (
     Control,
@@ -73,9 +80,9 @@ from ..control import (
     ScuffingPrevention,
     SpringDamper,
 )
-from ..hybrid import HybridModel, Measures, Mechanics, Section, coordinate_map, impact_reset, mechanical
+from ..hybrid import HybridModel, Measures, Mechanics, Modes, Section, coordinate_map, impact_reset, mechanical
 from ..hybrid.domain import closed_loop, split
-from ..mechanics import PointMasses, unit
+from ..mechanics import PointMasses, point_velocity_derivative, unit
 from ..params import param
 
 HALF_PI = jnp.pi / 2
@@ -127,7 +134,7 @@ def _foot_axes(th):
 
 def chain(a, root: str, p) -> dict:
     """Every point of the robot for link angles ``a = (sf, sc, sth, nst, nsc, nsf)``,
-    with the stance ``root`` (``"heel"`` or ``"toe"``) at the origin. Keys: the
+    with the stance ``root`` (``"heel"`` or ``"toe"``, or a boolean: heel) at the origin. Keys: the
     landmarks ``hip, s_knee, s_ankle, s_heel, s_toe, ns_knee, ns_ankle, ns_heel,
     ns_toe`` (each ``(2,)``) and ``masses`` ``(7, 2)``: hip, stance thigh, stance
     calf, stance foot, swing thigh, swing calf, swing foot."""
@@ -162,7 +169,9 @@ def chain(a, root: str, p) -> dict:
             ns_ankle + p.r_f * dn,
         ]
     )
-    origin = pts["s_heel"] if root == "heel" else pts["s_toe"]
+    if isinstance(root, str):
+        root = root == "heel"
+    origin = jnp.where(root, pts["s_heel"], pts["s_toe"])
     out = {k: v - origin for k, v in pts.items()}
     out["masses"] = masses - origin
     return out
@@ -575,6 +584,260 @@ def _measures(S, info, p):
     }
 
 
+# ---------------------------------------------------------------- the cycle as data
+#
+# The same robot as the domains above, as one table over the six link angles: a
+# row per domain (in ORDER) says which coordinate each link angle copies (-1: the
+# flat foot, -pi/2), the stance root, which contact rows are held, which control
+# laws act and on what, the guard, the failures and the reset. One closed loop
+# serves every domain, so a step is one small program (jaxwalk.hybrid.modes).
+
+_N = 5  # coordinates of the largest domain (ts)
+_KL_ANGLES, _HL_ANGLES = (-1, 0, 0, 1, 2, 3), (0, 1, 1, 2, 2, 3)
+_TS_ANGLES, _HSI_ANGLES = (0, 1, 1, 2, 3, 4), (0, 1, 2, 3, 3, 4)  # hsi: the heel-strike impact model
+# contact rows: stance heel height (hl), swing toe x, y (ts, tl)
+# control: controlled symmetries on coordinates CS_C with inputs CS_I (its first
+#   CS_K entries); inputs (stance ankle, hip, knee, swing ankle) in every domain
+# guards: 0 knee-lock, 1 lambda_heel, 2 swing heel height, 3 stance toe height, 4 lambda_toe_y
+# scuff points: swing toe, swing heel, stance heel
+# impact rows kappa: knee, swing heel x, y, stance toe y, swing toe x, y
+_ROWS = {
+    #      angles     heel  dim held       cs_c          cs_i          cs_k scuff lz_on lz_rows  lz_c lz_j rate  zero  guard points  cp_toe tip
+    "hl": (_HL_ANGLES, False, 4, (1, 0, 0), (1, 2, 3, 0), (0, 1, 3, 2), 3, False, True, (1, 0, 0), 0, 0, "a_hl", False, 1, (1, 1, 0), False, True),
+    "hs": (_HL_ANGLES, False, 4, (0, 0, 0), (0, 1, 2, 3), (0, 1, 2, 3), 0, False, True, (1, 0, 0), 0, 0, "a_hs", True, 2, (1, 0, 1), False, False),
+    "ts": (_TS_ANGLES, True, 5, (0, 1, 1), (0, 1, 2, 3), (0, 1, 2, 3), 0, False, True, (0, 1, 1), 2, 3, "a_ts", False, 3, (0, 1, 0), True, False),
+    "tl": (_KL_ANGLES, True, 4, (0, 1, 1), (0, 1, 2, 3), (0, 1, 2, 3), 3, False, True, (0, 1, 1), 2, 3, "a_tl", False, 4, (0, 1, 0), False, True),
+    "kl": (_KL_ANGLES, True, 4, (0, 0, 0), (0, 1, 2, 3), (0, 1, 2, 3), 4, True, False, (0, 0, 0), 0, 0, None, False, 0, (1, 1, 0), False, True),
+}
+# resets out of each domain: embed (coordinate each impact-model coordinate copies),
+# the impact model's angles and root, kappa rows, project (-1: flat foot, -2: none)
+_RESETS = {
+    "hl": ((0, 1, 2, 3, 4), _HL_ANGLES, False, (0,) * 6, (0, 1, 2, 3, -2)),
+    "hs": ((0, 1, 1, 2, 3), _HSI_ANGLES, False, (0, 1, 1, 0, 0, 0), (4, 3, 2, 1, 0)),
+    "ts": ((0, 1, 2, 3, 4), _TS_ANGLES, True, (0, 0, 0, 1, 1, 1), (1, 2, 3, 4, -2)),
+    "tl": ((0, 1, 2, 3, 4), _KL_ANGLES, True, (0,) * 6, (0, 1, 2, 3, -2)),
+    "kl": ((0, 1, 2, 3, 4), _KL_ANGLES, True, (1, 0, 0, 0, 0, 0), (-1, 0, 1, 3, -2)),
+}
+_FAILURES = ("fall", "scuff", "contact_pull", "hyperextension", "slip", "tip")
+
+
+def _take(v, idx, fill):
+    """``v[idx]`` where ``idx >= 0``; ``fill(idx)`` elsewhere (exact copies)."""
+    return jnp.where(idx >= 0, v[jnp.maximum(idx, 0)], fill(idx))
+
+
+def _angles_of(idx, q):
+    """The link angles of coordinates ``q`` ``(n,)``: ``a_i = q[idx_i]``, or the flat
+    foot ``-pi/2`` where ``idx_i = -1`` (a one-hot product: exact, and cheaper
+    than a gather with a traced ``idx``)."""
+    S = idx[:, None] == jnp.arange(q.shape[0])[None, :]
+    return jnp.sum(jnp.where(S, q[None, :], 0.0), axis=1) + jnp.where(idx == -1, -HALF_PI, 0.0)
+
+
+def _table(ground_checks: bool) -> dict:
+    """The rows of ``_ROWS`` and ``_RESETS`` in ``ORDER``, as arrays (one per column)."""
+    (ang, heel, dim, held, cs_c, cs_i, cs_k, scuff, lz_on, lz_rows, lz_c, lz_j, _, zero, guard,
+     points, cp_toe, tip) = zip(*(_ROWS[n] for n in ORDER))
+    embed, r_ang, r_heel, kappa, project = zip(*(_RESETS[n] for n in ORDER))
+    r_dim = [max(a) + 1 for a in r_ang]
+    failing = [(True, True, True, n in ("ts", "tl"), ground_checks, ground_checks and t)
+               for n, t in zip(ORDER, tip)]
+    a = lambda v, dtype=None: np.asarray(v, dtype).tolist()  # hashable once made tuples (cycle)
+    first = lambda ks, n: [[i < k for i in range(n)] for k in ks]
+    B = [np.asarray(jax.jacfwd(lambda q: _rel(_angles_of(jnp.asarray(g), q)))(jnp.zeros(_N))).T for g in ang]
+    # eq. 12 as one constant matrix per domain: u[cs_i] = B[cs_c, cs_i]^-1 dN[cs_c]
+    cs_gain, cs_shift = np.zeros((len(ORDER), 4, _N)), np.zeros((len(ORDER), _N))
+    for n, (b, c, i, k) in enumerate(zip(B, cs_c, cs_i, cs_k)):
+        cs_gain[n][np.ix_(i[:k], c[:k])] = np.linalg.inv(b[np.ix_(c[:k], i[:k])])
+        cs_shift[n][list(c[:k])] = 1.0
+    onehot = lambda idx, n: np.eye(n)[list(idx)]
+    return dict(B=a(np.stack(B)), cs_gain=a(cs_gain), cs_shift=a(cs_shift), lz_e=a(onehot(lz_j, 4)),
+                lz_sel=a(onehot(lz_c, 3)), guard_sel=a(onehot(guard, 5)), rate_sel=a(np.eye(len(ORDER))),
+        angles=a(ang), heel=a(heel), active=a(first(dim, _N)), held=a(held, bool), scuff=a(scuff),
+        lz_on=a(lz_on), lz_rows=a(lz_rows, bool), lz_zero=a(zero), guard=a(guard), points=a(points, bool),
+        cp_toe=a(cp_toe), failing=a(failing), embed=a(embed), r_angles=a(r_ang), r_heel=a(r_heel),
+        r_active=a(first(r_dim, _N)), kappa=a(kappa, bool), project=a(project),
+    )
+
+
+def _rel(a):
+    """(stance ankle, hip, knee, swing ankle) relative angles of the link angles."""
+    return jnp.stack([a[1] - a[0], a[3] - a[2], a[4] - a[3], a[4] - a[5]])
+
+
+def _lagrangian(angles, heel):
+    return PointMasses(lambda q, p: chain(_angles_of(angles, q), heel, p)["masses"], _masses, lambda p: p.g)
+
+
+def _flat_or_zero(i):
+    return jnp.where(i == -1, -HALF_PI, 0.0)
+
+
+def _spd_solve(K, b):
+    """``K^-1 b`` for a small symmetric positive definite ``K`` ``(n, n)`` (and ``b``
+    ``(n, k)``) by a Cholesky factorisation unrolled into elementwise operations:
+    on a CPU the tiny LAPACK calls of ``jnp.linalg.solve`` cost more than the arithmetic."""
+    n = K.shape[0]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = K[j, j] - sum(L[j][k] ** 2 for k in range(j))
+        L[j][j] = jnp.sqrt(d)
+        for i in range(j + 1, n):
+            L[i][j] = (K[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = []
+    for i in range(n):
+        y.append((b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x)
+
+
+class Cycle(Modes):
+    """The biped's five domains (``ORDER``) as one mode table: the equations of
+    ``DOMAINS`` and ``RESETS`` (a test holds them equal), written once over the
+    padded coordinates. ``memory`` is ``(t0, lambda_0)`` of the domain's entry."""
+
+    table: tuple = eqx.field(static=True)  # ((column, nested tuple with a row per domain), ...)
+    rates: tuple = eqx.field(static=True)
+    dims: tuple[int, ...] = eqx.field(static=True)
+    failures: tuple[str, ...] = eqx.field(static=True)
+    max_duration: float = eqx.field(static=True, default=2.0)
+
+    def row(self, d) -> dict:
+        """Domain ``d``'s row: ``{column: array}``."""
+        return {k: jnp.asarray(v)[d] for k, v in self.table}
+
+    def _terms(self, d, x, p) -> dict:
+        """Domain ``d``'s mechanics and its base laws' input at ``x``. One Jacobian
+        of every mass and contact point gives ``M, C qd, N`` (as :class:`PointMasses`)
+        and the contact rows ``A, Adot qd``; ``M^-1 A^T`` serves every multiplier."""
+        r = self.row(d)
+        q, qd = split(x)
+        m = jnp.repeat(_masses(p), 2)
+        gy = jnp.tile(jnp.stack([jnp.zeros(()), p.g]), 7)
+
+        def points(q_, p_=p):  # (14 + 3,): the masses, then stance heel y, swing toe x, y
+            f = chain(_angles_of(r["angles"], q_), r["heel"], p_)
+            return jnp.concatenate([f["masses"].reshape(-1), f["s_heel"][1:2], f["ns_toe"]])
+
+        J = jax.jacfwd(points)(q)
+        Jdqd = point_velocity_derivative(points, q, qd, p)
+        Jm, Jdm = J[:14], Jdqd[:14]
+        M = Jm.T @ (m[:, None] * Jm) + jnp.diag(jnp.where(r["active"], 0.0, 1.0))
+        N = Jm.T @ (m * gy)
+        h = Jm.T @ (m * Jdm) + N
+        A, a, B = J[14:], Jdqd[14:], r["B"]
+        Minv = _spd_solve(M, jnp.concatenate([A.T, h[:, None], B], axis=1))  # one solve
+        # the base laws, summed in the order of CONTROLS: spring-damper at both
+        # ankles, (partial) controlled symmetries (B's block is constant: its
+        # inverse is in the table), scuffing prevention
+        sd = -p.k * (_rel(_angles_of(r["angles"], q)) - p.theta0) - p.c * (B.T @ qd)
+        u = jnp.stack([sd[0], jnp.zeros(()), jnp.zeros(()), sd[3]])
+        Js = jax.jacfwd(points)(q + p.gamma * r["cs_shift"])[:14]
+        u = u + r["cs_gain"] @ (N - Js.T @ (m * gy))
+        pts = chain(_angles_of(r["angles"], q), r["heel"], p)
+        h_toe = jnp.where(r["scuff"], pts["ns_toe"][1], 0.0)
+        scuff = jnp.where(r["scuff"], SCUFF_SIGN * p.alpha * jnp.exp(-p.rho * h_toe), 0.0)
+        u = u + jnp.stack([jnp.zeros(())] * 3 + [scuff])
+        return dict(r=r, q=q, qd=qd, pts=pts, A=A, a=a, B=B, u=u, extras=(Jm, Jdm, m),
+                    MinvAT=Minv[:, :3], Minvh=Minv[:, 3], MinvB=Minv[:, 4:])
+
+    @staticmethod
+    def _multipliers(T, fs, rows):
+        """Multipliers of the contact rows ``rows`` alone (the others read 0) for the
+        generalised forces ``M fs``, ``fs = M^-1 f`` of shape ``(n, k)``, with the
+        ``Adot qd`` term in column ``j`` times ``use_a[j]``: :func:`~jaxwalk.hybrid.multiplier`."""
+        f, use_a = fs
+        w = jnp.where(rows, 1.0, 0.0)
+        G = w[:, None] * (T["A"] @ T["MinvAT"]) * w[None, :] + jnp.diag(1.0 - w)
+        rhs = w[:, None] * (T["A"] @ f - T["a"][:, None] * use_a[None, :])
+        return _spd_solve(G, rhs)
+
+    def _closed_loop(self, d, t, x, memory, p):
+        T = self._terms(d, x, p)
+        r, u = T["r"], T["u"]
+        # lambda-zeroing (eq. 14): one more input at lz_j, so that the multiplier
+        # follows lambda_0 - a (t - t0); its gain s = d lambda / d u_j
+        e = r["lz_e"]
+        f_u = T["Minvh"] - T["MinvB"] @ u  # M^-1 (h - B u)
+        lz = self._multipliers(T, (jnp.stack([f_u, -T["MinvB"] @ e], 1), jnp.array([1.0, 0.0])), r["lz_rows"])
+        lam_u, s = r["lz_sel"] @ lz
+        rate = jnp.stack([jnp.zeros(()) if n is None else getattr(p, n) for n in self.rates]) @ r["rate_sel"]
+        v = (memory[1] - rate * (t - memory[0]) - lam_u) / jnp.where(r["lz_on"], s, 1.0)
+        v = jnp.where(r["lz_on"], p.lambda_zeroing * v, 0.0)
+        u = u + v * e
+        f = f_u - v * (T["MinvB"] @ e)
+        lam = self._multipliers(T, (f[:, None], jnp.ones(1)), r["held"])[:, 0]
+        qdd = -f + T["MinvAT"] @ lam  # M^-1 (B u - h + A^T lambda), A's free rows are 0 in lam
+        return T, u, qdd, lam
+
+    def _lz0(self, T):
+        r = T["r"]
+        f_u = T["Minvh"] - T["MinvB"] @ T["u"]
+        return r["lz_sel"] @ self._multipliers(T, (f_u[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
+
+    def enter(self, d, t0, x0, p):
+        T = self._terms(d, x0, p)
+        lam0 = jnp.where(T["r"]["lz_on"] & ~T["r"]["lz_zero"], self._lz0(T), 0.0)
+        return jnp.stack([jnp.asarray(t0, float), lam0])
+
+    def vector_field(self, d, t, x, memory, p):
+        return jnp.concatenate([split(x)[1], self._closed_loop(d, t, x, memory, p)[2]])
+
+    def conditions(self, d, t, x, memory, p):
+        T, u, qdd, lam = self._closed_loop(d, t, x, memory, p)
+        r, pts = T["r"], T["pts"]
+        a = _angles_of(r["angles"], T["q"])
+        knee = a[4] - a[3]
+        guard = jnp.stack([knee, lam[0], pts["ns_heel"][1], pts["s_toe"][1], lam[2]]) @ r["guard_sel"]
+        # the stance foot's reaction (as reactions): all ground force less the toe's
+        J, Jdqd, m = T["extras"]
+        f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
+        toe = lam[1:]  # 0 where the toe is free
+        F = f.sum(0) - toe
+        Mst = _cross(pts["masses"], f).sum() - _cross(pts["ns_toe"], toe)
+        heights = jnp.stack([pts["ns_toe"][1], pts["ns_heel"][1], pts["s_heel"][1]])
+        held_toe = r["held"][2]
+        values = jnp.stack([
+            pts["hip"][1] - p.fall_height * p.l,
+            jnp.min(jnp.where(r["points"], heights, jnp.inf)),
+            jnp.where(r["cp_toe"], jnp.minimum(F[1], toe[1]), F[1]),
+            knee,
+            jnp.where(held_toe, jnp.minimum(p.mu * F[1] - jnp.abs(F[0]), p.mu * toe[1] - jnp.abs(toe[0])),
+                      p.mu * F[1] - jnp.abs(F[0])),
+            jnp.minimum(Mst - pts["s_heel"][0] * F[1], pts["s_toe"][0] * F[1] - Mst) / p.l,
+        ])[: len(self.failures)]
+        return guard, jnp.where(r["failing"][: len(self.failures)], values, 1.0)
+
+    def reset(self, d, x, p):
+        r = self.row(d)
+        q, qd = split(x)
+        zero = lambda i: jnp.zeros(i.shape)
+        qe, qde = _take(q, r["embed"], zero), _take(qd, r["embed"], zero)
+
+        def kappa(q_):
+            f, a = chain(_angles_of(r["r_angles"], q_), r["r_heel"], p), _angles_of(r["r_angles"], q_)
+            return jnp.concatenate([(a[4] - a[3])[None], f["ns_heel"], f["s_toe"][1:2], f["ns_toe"]])
+
+        E = jnp.where(r["kappa"][:, None], jax.jacfwd(kappa)(qe), 0.0)
+        M = _lagrangian(r["r_angles"], r["r_heel"]).mass_matrix(qe, p)
+        M = M + jnp.diag(jnp.where(r["r_active"], 0.0, 1.0))
+        MinvET = jnp.linalg.solve(M, E.T)
+        G = E @ MinvET + jnp.diag(jnp.where(r["kappa"], 0.0, 1.0))
+        qde = qde - MinvET @ jnp.linalg.solve(G, E @ qde)
+        return jnp.concatenate([_take(qe, r["project"], _flat_or_zero), _take(qde, r["project"], zero)])
+
+
+def _tuples(v):
+    return tuple(_tuples(e) for e in v) if isinstance(v, list) else v
+
+
+def cycle(ground_checks: bool = False) -> Cycle:
+    """The mode table of :func:`build`'s walker."""
+    return Cycle(tuple((k, _tuples(v)) for k, v in _table(ground_checks).items()), tuple(_ROWS[n][12] for n in ORDER), tuple(_ROWS[n][2] for n in ORDER),
+                 _FAILURES if ground_checks else _FAILURES[:4])
+
 def build(ground_checks: bool = False) -> HybridModel:
     """The walker. ``ground_checks=True`` adds the failures ``slip`` (friction ratio
     above ``p.mu`` at the stance foot or the held toe) and ``tip`` (centre of
@@ -590,6 +853,7 @@ def build(ground_checks: bool = False) -> HybridModel:
         advance=advance,
         weight=lambda p: jnp.sum(_masses(p)) * p.g,
         measures=Measures(_MEASURES, _measures),
+        modes=cycle(ground_checks),
     )
 
 

@@ -1,0 +1,104 @@
+"""Program size and compile cost of the step map, before -> after in one run.
+
+For each model: StableHLO lines of ``jax.jit(f).lower(...)``, Python trace seconds,
+lowering seconds, XLA compile seconds and one run, for ``f`` = ``step`` and
+``jacfwd(step)``. A model with a mode table is measured twice: on its table (one
+``diffeqsolve`` in a loop over the domains) and, as the baseline, on its unrolled
+domains (``modes=None``: one solve per domain), in the same process.
+
+    python experiments/benchmarks/programs.py                  # the biped, both ways
+    python experiments/benchmarks/programs.py --models compass kneed simplest knees_feet
+    python experiments/benchmarks/programs.py --no-compile     # sizes and trace only
+"""
+
+import argparse
+import json
+import resource
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+import jaxwalk as jw
+from jaxwalk import models
+
+BIPED_SOLVER = jw.Solver(rtol=1e-8, atol=1e-10)  # the basin's settings
+
+
+def _rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def measure(model, p, z, solver, what: str, compile_: bool = True) -> dict:
+    """One program: ``what`` is ``step`` or ``jacfwd``."""
+    if what == "step":
+        f = lambda z_, p_: jw.step(model, z_, p_, solver)
+    else:
+        f = lambda z_, p_: jax.jacfwd(lambda y: jw.step(model, y, p_, solver)[0])(z_)
+    t0 = time.perf_counter()
+    traced = jax.jit(f).trace(z, p)
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    out = {"program": what, "stablehlo_lines": len(lowered.as_text().splitlines()),
+           "trace_s": round(t1 - t0, 2), "lower_s": round(t2 - t1, 2)}
+    if compile_:
+        compiled = lowered.compile()
+        t3 = time.perf_counter()
+        jax.block_until_ready(compiled(z, p))
+        t4 = time.perf_counter()
+        jax.block_until_ready(compiled(z, p))
+        out.update(compile_s=round(t3 - t2, 2), first_run_s=round(t4 - t3, 4),
+                   run_s=round(time.perf_counter() - t4, 4))
+    out["peak_rss_mb"] = round(_rss_mb())
+    return out
+
+
+def setup(name: str):
+    m = models.get(name)
+    solver = BIPED_SOLVER if name == "knees_feet" else jw.Solver()
+    z = jnp.array([m.GUESS[c] for c in m.MODEL.section.coordinates])
+    return m.MODEL, m.Params(), z, solver
+
+
+def run(names, compile_=True, programs=("step", "jacfwd"), baseline=True) -> list[dict]:
+    rows = []
+    for name in names:
+        model, p, z, solver = setup(name)
+        variants = [("modes" if model.modes is not None else "domains", model)]
+        if baseline and model.modes is not None:
+            variants.append(("domains", eqx.tree_at(lambda m: m.modes, model, None)))
+        for label, mdl in variants:
+            for what in programs:
+                row = {"model": name, "core": label, **measure(mdl, p, z, solver, what, compile_)}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    for r in rows:
+        if r["core"] == "modes":
+            base = next((b for b in rows if b["model"] == r["model"] and b["program"] == r["program"]
+                         and b["core"] == "domains"), None)
+            if base is not None:
+                ratio = {k: round(base[k] / r[k], 2) for k in ("stablehlo_lines", "trace_s", "compile_s", "run_s")
+                         if k in r and r[k]}
+                print(f"{r['model']} {r['program']}: domains / modes = {json.dumps(ratio)}")
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", nargs="+", default=["knees_feet"])
+    ap.add_argument("--no-compile", action="store_true")
+    ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--programs", nargs="+", default=["step", "jacfwd"])
+    ap.add_argument("--json", help="write the rows here")
+    a = ap.parse_args(argv)
+    rows = run(a.models, not a.no_compile, tuple(a.programs), not a.no_baseline)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""The biped's mode table (one vector field, one set of conditions, one reset,
+indexed by the domain) is the same hybrid system as its five domains: pointwise,
+and through a whole step of the single-solve core against the unrolled one."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxwalk as jw
+from jaxwalk.models import knees_feet as kf
+
+# states inside each domain (q then qd, the domain's own coordinates), near the
+# paper's gait; perturbed at random below
+STATES = {
+    "kl": [0.07, -0.3, -0.25, -1.86, 0.9, -0.03, -7.4, -7.3],
+    "hl": [-1.5, 0.1, -0.3, -1.9, 0.5, 0.8, -1.0, -3.0],
+    "hs": [-1.4, 0.15, -0.25, -1.8, 0.6, 0.7, 1.0, -2.0],
+    "ts": [-1.4, 0.2, 0.2, -0.25, -1.6, 0.3, 0.6, 0.6, 1.0, 2.0],
+    "tl": [0.2, -0.2, -0.15, -1.6, 0.6, 0.5, 0.9, 2.0],
+}
+# Both sides evaluate the same formulas in a different order (one padded 5x5
+# Cholesky solve for M against LAPACK's LU of the domain's own matrix, multipliers
+# through M^-1 A^T); the differences are rounding: ~1e-15 relative, amplified by
+# cond(M) ~ 1e3 (a 2.5 g foot against a 0.5 kg hip). 1e-11 relative bounds it.
+REL = 1e-11
+
+
+def _close(new, old):
+    new, old = np.asarray(new), np.asarray(old)
+    return np.max(np.abs(new - old)) <= REL * max(1.0, np.max(np.abs(old)))
+
+
+@pytest.mark.parametrize("ground_checks", [False, True])
+def test_mode_table_equals_the_domains_pointwise(ground_checks):
+    model = kf.build(ground_checks=ground_checks)
+    modes, p = model.modes, kf.Params(gamma=0.07)
+    key = jax.random.PRNGKey(0)
+    for d, name in enumerate(kf.ORDER):
+        dom = model.domains[d]
+        for _ in range(3):
+            key, k = jax.random.split(key)
+            x = jnp.asarray(STATES[name]) + 0.05 * jax.random.normal(k, (len(STATES[name]),))
+            entry = dom.entry(0.0, x, p)
+            xp = modes.pad(x, d)
+            memory = modes.enter(d, 0.0, xp, p)
+            lam0 = 0.0 if entry.memory is None else entry.memory
+            assert _close(memory[1], lam0), name
+            t = 0.013  # lambda-zeroing's reference has moved on from lambda_0
+            vf = modes.vector_field(d, t, xp, memory, p)
+            assert _close(modes.unpad(vf, d), dom.vector_field(t, x, entry, p)), name
+            assert np.all(np.asarray(vf)[[i for i in range(10) if i % 5 >= modes.dims[d]]] == 0.0)
+            g, f = modes.conditions(d, t, xp, memory, p)
+            assert _close(g, dom.guard(t, x, entry, p)), name
+            own = dict(dom.failures)
+            for fname, v in zip(modes.failures, f):
+                assert _close(v, own[fname](t, x, entry, p)) if fname in own else float(v) == 1.0, (name, fname)
+            assert set(own) <= set(modes.failures)
+            after = modes.reset(d, xp, p)
+            assert _close(modes.unpad(after, (d + 1) % 5), dom.reset(x, p)), name
+
+
+def test_biped_step_on_the_mode_table_equals_the_unrolled_domains():
+    """A whole step (rtol 1e-8, the basin's) through one solve in a loop over the
+    domains, against five solves: the same solver steps in every domain, and the
+    same answer to 1e-10 (rounding, carried through ~1,400 adaptive steps)."""
+    solver = jw.Solver(rtol=1e-8, atol=1e-10)
+    z = jnp.asarray([kf.GUESS[c] for c in kf.SECTION])
+    p = kf.Params()
+    unrolled = eqx.tree_at(lambda m: m.modes, kf.MODEL, None)
+    z_new, info_new = jax.jit(lambda z: jw.step(kf.MODEL, z, p, solver))(z)
+    z_old, info_old = jax.jit(lambda z: jw.step(unrolled, z, p, solver))(z)
+    assert int(info_new.status) == int(info_old.status) == 0
+    assert np.array_equal(np.asarray(info_new.num_steps), np.asarray(info_old.num_steps))
+    assert float(jnp.max(jnp.abs(z_new - z_old))) < 1e-10
+    assert float(jnp.max(jnp.abs(info_new.durations - info_old.durations))) < 1e-10
+    for a, b in zip(info_new.x_exit, info_old.x_exit):
+        assert a.shape == b.shape and float(jnp.max(jnp.abs(a - b))) < 1e-9
