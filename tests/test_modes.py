@@ -77,3 +77,24 @@ def test_biped_step_on_the_mode_table_equals_the_unrolled_domains():
     assert float(jnp.max(jnp.abs(info_new.durations - info_old.durations))) < 1e-10
     for a, b in zip(info_new.x_exit, info_old.x_exit):
         assert a.shape == b.shape and float(jnp.max(jnp.abs(a - b))) < 1e-9
+
+
+def test_a_failure_crossing_in_the_first_solver_step_is_caught_on_the_table():
+    """ts entered with the swing knee straight and bending backwards: the
+    hyperextension margin starts at 0 and falls, so the domain must end at once as
+    ``hyperextension``, on the table as in the domain's own flow. (With the guard
+    inside the failures' minimum, its arming -- at or below 0 at entry -- hid this
+    crossing and the lane ran on: 126 of 1,000 basin states became solver_failed.)"""
+    solver = jw.Solver(rtol=1e-8, atol=1e-10)
+    p = kf.Params()
+    # the ts entry state of basin_paper state 82 (its knee exactly straight after
+    # heel strike), with the knee's rate turned backwards
+    x = jnp.asarray([-1.8348124070064806, -0.25953890513452643, 0.2316693137996909, 0.2316693137996909,
+                     -1.5403746915478875, 10.10529223975063, 0.7130089969160147, 1.2086905522957754,
+                     1.2086905522957754 - 0.5, 0.8421453761002865])
+    d = kf.ORDER.index("ts")
+    own = jax.jit(lambda x: jw.flow(kf.MODEL.domains[d], 0.0, x, p, solver))(x)
+    table = jax.jit(lambda x: jw.simulate.flow_mode(kf.MODEL.modes, d, 0.0, kf.MODEL.modes.pad(x, d), p, solver))(x)
+    hyper = jw.STATUSES.index("hyperextension")
+    assert int(own.status) == int(table.status) == hyper
+    assert float(table.t) < 1e-5 and abs(float(table.t) - float(own.t)) < 1e-9
