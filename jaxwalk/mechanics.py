@@ -84,10 +84,8 @@ class PointMasses(Lagrangian):
     def terms(self, q: Array, qd: Array, p):
         """``(M, C qd, N, extras)`` with ``extras = (J (2k, n), Jdot qd (2k,), m (2k,))``."""
         J = jax.jacfwd(self._flat)(q, p)
-        m = jnp.repeat(self.masses(p), 2)
         Jdqd = point_velocity_derivative(self._flat, q, qd, p)
-        gy = jnp.tile(jnp.stack([jnp.zeros(()), self.g(p)]), m.shape[0] // 2)
-        return J.T @ (m[:, None] * J), J.T @ (m * Jdqd), J.T @ (m * gy), (J, Jdqd, m)
+        return point_mass_terms(J, Jdqd, self.masses(p), self.g(p))
 
     def mass_matrix(self, q, p):
         return self.terms(q, jnp.zeros_like(q), p)[0]
@@ -97,6 +95,15 @@ class PointMasses(Lagrangian):
 
     def gravity(self, q, p):
         return self.terms(q, jnp.zeros_like(q), p)[2]
+
+
+def point_mass_terms(J: Array, Jdqd: Array, masses: Array, g) -> tuple:
+    """``(M, C qd, N, (J, Jdot qd, m))`` of point masses from their stacked position
+    Jacobian ``J`` ``(2k, n)``, ``Jdot qd`` ``(2k,)``, ``masses`` ``(k,)`` and ``g``:
+    ``M = J^T m J``, ``C qd = J^T m (Jdot qd)``, ``N = J^T m (0, g)``."""
+    m = jnp.repeat(masses, 2)
+    gy = jnp.tile(jnp.stack([jnp.zeros(()), jnp.asarray(g)]), m.shape[0] // 2)
+    return J.T @ (m[:, None] * J), J.T @ (m * Jdqd), J.T @ (m * gy), (J, Jdqd, m)
 
 
 def point_velocity_derivative(point: Callable, q: Array, qd: Array, p) -> Array:

@@ -12,7 +12,7 @@ import numpy as np
 from .analysis.continuation import Branch, continue_gait
 from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
 from .config import Config, ConfigError
-from .simulate import approach, step_jit, trajectory, walk
+from .simulate import approach, step_jit, trajectory, walk  # noqa: F401  (step_jit: cli)
 from .status import OK, name
 
 

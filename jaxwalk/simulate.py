@@ -90,12 +90,17 @@ def _armed(f, i: int, sign: float, arm_time: float):
     return cond
 
 
+def _first(names, values, tol) -> Array:
+    """Code of the first failure in ``names`` with its value below ``-tol``, else OK."""
+    status = jnp.asarray(OK)
+    for i in reversed(range(len(names))):
+        status = jnp.where(values[i] < -tol, CODE[names[i]], status)
+    return status
+
+
 def _first_failure(domain: Domain, t, x, entry, p, tol) -> Array:
     """Code of the first failure violated (below -tol) at ``(t, x)``, else OK."""
-    status = jnp.asarray(OK)
-    for name, f in reversed(domain.failures):
-        status = jnp.where(f(t, x, entry, p) < -tol, CODE[name], status)
-    return status
+    return _first([n for n, _ in domain.failures], [f(t, x, entry, p) for _, f in domain.failures], tol)
 
 
 def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
@@ -106,9 +111,8 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     tol = solver.failure_tol
     fns = (domain.guard,) + tuple(f for _, f in domain.failures)
     at_entry = [f(t0, x0, entry, p) for f in fns]
-    status = jnp.asarray(OK)  # entry checks: the first failure violated, then the guard
-    for (name, _), v in reversed(list(zip(domain.failures, at_entry[1:]))):
-        status = jnp.where(v < -tol, CODE[name], status)
+    status = _first([n for n, _ in domain.failures], at_entry[1:], tol)  # entry checks: the
+    # first failure violated, then the guard
     status = jnp.where((status == OK) & (at_entry[0] < -tol), CODE["guard_order"], status)
     status = jnp.where(prior != OK, prior, status)
     active = status == OK
@@ -177,12 +181,22 @@ class _ActiveRMS(eqx.Module):
         return optx.two_norm(x) / jnp.sqrt(self.n)
 
 
-def _mode_guard(t, y, args, **kwargs):
-    """The guard of a domain of a mode table, armed and scaled as :func:`_armed`."""
-    modes, d, memory, p, scales, t0, arm_time = args
-    g, f = modes.conditions(d, t, y, memory, p)
+def _arm(g, f, t, args):
+    """A domain's guard ``()`` and failures ``(F,)`` armed and scaled as
+    :func:`_armed` (``args`` as :func:`flow_mode` passes them)."""
+    scales, t0, arm_time = args[4:]
     ramp = jnp.maximum(0.0, 1.0 - (t - t0) / arm_time)
-    return arm_time * _armed_values(g, f, scales, ramp)[0]
+    return g / scales[0] - ramp, f / scales[1:] + ramp
+
+
+def _mode_armed(t, y, args):
+    modes, d, memory, p = args[:4]
+    return _arm(*modes.conditions(d, t, y, memory, p), t, args)
+
+
+def _mode_guard(t, y, args, **kwargs):
+    """The guard's event condition, in seconds of ramp (see :func:`_armed`)."""
+    return args[-1] * _mode_armed(t, y, args)[0]
 
 
 def _mode_failures(t, y, args, **kwargs):
@@ -190,23 +204,16 @@ def _mode_failures(t, y, args, **kwargs):
     them (the first to cross; which one, the caller finds at the end). Apart from
     the guard, whose arming starts it at or below zero: inside the minimum that
     would hide a failure crossing in the first step."""
-    modes, d, memory, p, scales, t0, arm_time = args
-    g, f = modes.conditions(d, t, y, memory, p)
-    ramp = jnp.maximum(0.0, 1.0 - (t - t0) / arm_time)
-    return arm_time * jnp.min(_armed_values(g, f, scales, ramp)[1:])
+    return args[-1] * jnp.min(_mode_armed(t, y, args)[1])
 
 
-def _armed_values(g, f, scales, ramp):
-    return jnp.concatenate([jnp.reshape(g, (1,)), f]) / scales + jnp.concatenate(
-        [-jnp.reshape(ramp, (1,)), jnp.broadcast_to(ramp, f.shape)])
+def _mode_term(t, x, args):
+    modes, d, memory, p = args[:4]
+    return modes.vector_field(d, t, x, memory, p)
 
 
-def _first(names, values, tol) -> Array:
-    """Code of the first failure in ``names`` with its value below ``-tol``, else OK."""
-    status = jnp.asarray(OK)
-    for i in reversed(range(len(names))):
-        status = jnp.where(values[i] < -tol, CODE[names[i]], status)
-    return status
+def _mode_norm(modes, d) -> _ActiveRMS:
+    return _ActiveRMS(2.0 * jnp.asarray(modes.dims, float)[d])
 
 
 def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
@@ -231,14 +238,12 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     event = dfx.Event((_mode_guard, _mode_failures),
                       root_finder=optx.Newton(rtol=solver.event_tol, atol=solver.event_tol),
                       direction=(False, False))
-    term = dfx.ODETerm(lambda t, x, args: args[0].vector_field(args[1], t, x, args[2], args[3]))
-    n = jnp.asarray(2.0 * jnp.asarray(modes.dims)[d], float)
-    sol = _solve(term, t0, t1, x0, (modes, d, memory, p, scales, t0, solver.arm_time), solver,
-                 dfx.SaveAt(t1=True), event, _ActiveRMS(n))
+    args = (modes, d, memory, p, scales, t0, solver.arm_time)
+    sol = _solve(dfx.ODETerm(_mode_term), t0, t1, x0, args, solver, dfx.SaveAt(t1=True), event,
+                 _mode_norm(modes, d))
     t, x = sol.ts[-1], sol.ys[-1]
     g, f = modes.conditions(d, t, x, memory, p)
-    ramp = jnp.maximum(0.0, 1.0 - (t - t0) / solver.arm_time)
-    which = jnp.argmin(_armed_values(g, f, scales, ramp)[1:])  # the failure that crossed
+    which = jnp.argmin(_arm(g, f, t, args)[1])  # the failure that crossed
     named = jnp.asarray(CODE["solver_failed"])
     for i in reversed(range(len(names))):
         named = jnp.where(which == i, CODE[names[i]], named)
@@ -387,6 +392,5 @@ def _dense(domain: Domain, t0, x0, ts, p, solver: Solver):
 def _dense_mode(modes, d, t0, x0, ts, p, solver: Solver):
     """:func:`_dense` for domain ``d`` (traced) of a mode table; padded states."""
     memory = modes.enter(d, t0, x0, p)
-    term = dfx.ODETerm(lambda t, x, args: args[0].vector_field(args[1], t, x, args[2], args[3]))
-    return _solve(term, t0, ts[-1], x0, (modes, d, memory, p), solver, dfx.SaveAt(ts=ts),
-                  norm=_ActiveRMS(2.0 * jnp.asarray(modes.dims)[d])).ys
+    return _solve(dfx.ODETerm(_mode_term), t0, ts[-1], x0, (modes, d, memory, p), solver,
+                  dfx.SaveAt(ts=ts), norm=_mode_norm(modes, d)).ys

@@ -18,10 +18,15 @@ from jaxtyping import Array
 from ..mechanics import Lagrangian
 
 
-def plastic_impact(M: Array, E: Array, qd: Array) -> Array:
-    """``P(q, qd) = qd - M^-1 E^T (E M^-1 E^T)^-1 E qd`` (eq. 9), ``(n,)``."""
+def plastic_impact(M: Array, E: Array, qd: Array, rows: Array | None = None) -> Array:
+    """``P(q, qd) = qd - M^-1 E^T (E M^-1 E^T)^-1 E qd`` (eq. 9), ``(n,)``. With
+    ``rows`` (``(d,)`` booleans) only those rows of ``E`` are impacted (the others
+    are zeroed; none: the identity), as a mode table's resets need."""
+    if rows is not None:
+        E = jnp.where(rows[:, None], E, 0.0)
     MinvET = jnp.linalg.solve(M, E.T)
-    return qd - MinvET @ jnp.linalg.solve(E @ MinvET, E @ qd)
+    G = E @ MinvET if rows is None else E @ MinvET + jnp.diag(jnp.where(rows, 0.0, 1.0))
+    return qd - MinvET @ jnp.linalg.solve(G, E @ qd)
 
 
 def push(f: Callable, q: Array, qd: Array, p) -> tuple[Array, Array]:

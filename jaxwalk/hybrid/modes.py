@@ -11,7 +11,7 @@ is the identity there, nothing forces it).
 
 Arguments common to every method: ``d`` the domain's index in the cycle (a traced
 integer, the same for every lane of a batch), ``t`` the time, ``x`` the padded
-state, ``memory`` what the domain remembers from its entry (a scalar), ``p`` the
+state, ``memory`` what the domain remembers from its entry (an array), ``p`` the
 parameter pytree.
 """
 
@@ -35,7 +35,7 @@ class Modes(eqx.Module):
 
     @abc.abstractmethod
     def enter(self, d, t0, x0: Array, p) -> Array:
-        """Entry memory of domain ``d`` (e.g. lambda-zeroing's ``lambda_0``), ``()``."""
+        """Entry memory of domain ``d`` (e.g. lambda-zeroing's ``t0`` and ``lambda_0``)."""
 
     @abc.abstractmethod
     def vector_field(self, d, t, x: Array, memory: Array, p) -> Array:

@@ -80,9 +80,10 @@ from ..control import (
     ScuffingPrevention,
     SpringDamper,
 )
-from ..hybrid import HybridModel, Measures, Mechanics, Modes, Section, coordinate_map, impact_reset, mechanical
+from ..hybrid import (HybridModel, Measures, Mechanics, Modes, Section, coordinate_map, impact_reset,
+                      mechanical, plastic_impact)
 from ..hybrid.domain import closed_loop, split
-from ..mechanics import PointMasses, point_velocity_derivative, unit
+from ..mechanics import PointMasses, point_mass_terms, point_velocity_derivative, unit
 from ..params import param
 
 HALF_PI = jnp.pi / 2
@@ -714,8 +715,6 @@ class Cycle(Modes):
         and the contact rows ``A, Adot qd``; ``M^-1 A^T`` serves every multiplier."""
         r = self.row(d)
         q, qd = split(x)
-        m = jnp.repeat(_masses(p), 2)
-        gy = jnp.tile(jnp.stack([jnp.zeros(()), p.g]), 7)
 
         def points(q_, p_=p):  # (14 + 3,): the masses, then stance heel y, swing toe x, y
             f = chain(_angles_of(r["angles"], q_), r["heel"], p_)
@@ -723,10 +722,9 @@ class Cycle(Modes):
 
         J = jax.jacfwd(points)(q)
         Jdqd = point_velocity_derivative(points, q, qd, p)
-        Jm, Jdm = J[:14], Jdqd[:14]
-        M = Jm.T @ (m[:, None] * Jm) + jnp.diag(jnp.where(r["active"], 0.0, 1.0))
-        N = Jm.T @ (m * gy)
-        h = Jm.T @ (m * Jdm) + N
+        M, Cqd, N, extras = point_mass_terms(J[:14], Jdqd[:14], _masses(p), p.g)
+        M = M + jnp.diag(jnp.where(r["active"], 0.0, 1.0))
+        h = Cqd + N
         A, a, B = J[14:], Jdqd[14:], r["B"]
         Minv = _spd_solve(M, jnp.concatenate([A.T, h[:, None], B], axis=1))  # one solve
         # the base laws, summed in the order of CONTROLS: spring-damper at both
@@ -735,12 +733,13 @@ class Cycle(Modes):
         sd = -p.k * (_rel(_angles_of(r["angles"], q)) - p.theta0) - p.c * (B.T @ qd)
         u = jnp.stack([sd[0], jnp.zeros(()), jnp.zeros(()), sd[3]])
         Js = jax.jacfwd(points)(q + p.gamma * r["cs_shift"])[:14]
-        u = u + r["cs_gain"] @ (N - Js.T @ (m * gy))
+        N_shifted = point_mass_terms(Js, jnp.zeros(14), _masses(p), p.g)[2]
+        u = u + r["cs_gain"] @ (N - N_shifted)
         pts = chain(_angles_of(r["angles"], q), r["heel"], p)
         h_toe = jnp.where(r["scuff"], pts["ns_toe"][1], 0.0)
         scuff = jnp.where(r["scuff"], SCUFF_SIGN * p.alpha * jnp.exp(-p.rho * h_toe), 0.0)
         u = u + jnp.stack([jnp.zeros(())] * 3 + [scuff])
-        return dict(r=r, q=q, qd=qd, pts=pts, A=A, a=a, B=B, u=u, extras=(Jm, Jdm, m),
+        return dict(r=r, q=q, qd=qd, pts=pts, A=A, a=a, B=B, u=u, extras=extras,
                     MinvAT=Minv[:, :3], Minvh=Minv[:, 3], MinvB=Minv[:, 4:])
 
     @staticmethod
@@ -820,12 +819,9 @@ class Cycle(Modes):
             f, a = chain(_angles_of(r["r_angles"], q_), r["r_heel"], p), _angles_of(r["r_angles"], q_)
             return jnp.concatenate([(a[4] - a[3])[None], f["ns_heel"], f["s_toe"][1:2], f["ns_toe"]])
 
-        E = jnp.where(r["kappa"][:, None], jax.jacfwd(kappa)(qe), 0.0)
         M = _lagrangian(r["r_angles"], r["r_heel"]).mass_matrix(qe, p)
         M = M + jnp.diag(jnp.where(r["r_active"], 0.0, 1.0))
-        MinvET = jnp.linalg.solve(M, E.T)
-        G = E @ MinvET + jnp.diag(jnp.where(r["kappa"], 0.0, 1.0))
-        qde = qde - MinvET @ jnp.linalg.solve(G, E @ qde)
+        qde = plastic_impact(M, jax.jacfwd(kappa)(qe), qde, r["kappa"])
         return jnp.concatenate([_take(qe, r["project"], _flat_or_zero), _take(qde, r["project"], zero)])
 
 
@@ -835,8 +831,10 @@ def _tuples(v):
 
 def cycle(ground_checks: bool = False) -> Cycle:
     """The mode table of :func:`build`'s walker."""
-    return Cycle(tuple((k, _tuples(v)) for k, v in _table(ground_checks).items()), tuple(_ROWS[n][12] for n in ORDER), tuple(_ROWS[n][2] for n in ORDER),
+    table = tuple((k, _tuples(v)) for k, v in _table(ground_checks).items())
+    return Cycle(table, tuple(_ROWS[n][12] for n in ORDER), tuple(_ROWS[n][2] for n in ORDER),
                  _FAILURES if ground_checks else _FAILURES[:4])
+
 
 def build(ground_checks: bool = False) -> HybridModel:
     """The walker. ``ground_checks=True`` adds the failures ``slip`` (friction ratio
