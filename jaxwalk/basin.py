@@ -36,7 +36,6 @@ written meanwhile is skipped, and the job that finds none missing writes them.
 import hashlib
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +47,7 @@ from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
 from .batch import OUTCOMES, Result, check_batch, run_chunks
 from .config import Config, ConfigError
 from .progress import Progress
+from .store import Store, atomic
 
 DISTRIBUTIONS = ("ball", "sphere", "cube")
 ARRAYS = ("outcome", "survived", "failed_step", "z")  # fields of a chunk file
@@ -218,48 +218,17 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
 
 # ---- chunk store ----------------------------------------------------------------------------
 
-class Store:
-    """``DIR/chunks``: one ``.npz`` per chunk, written atomically, and a manifest
-    with the run's hash (a different hash is refused)."""
-
-    def __init__(self, out: Path, digest: str, n_chunks: int):
-        self.dir, self.digest, self.n_chunks = Path(out) / "chunks", digest, n_chunks
-        self.dir.mkdir(parents=True, exist_ok=True)
-        man = self.dir / "manifest.json"
-        if man.exists():
-            old = json.loads(man.read_text()).get("hash")
-            if old != digest:
-                raise ConfigError(f"basin: {self.dir} holds chunks of another config or fixed point "
-                                  f"(hash {str(old)[:12]} != {digest[:12]}); use another --out or delete it")
-        elif any(self.dir.glob("chunk_*.npz")):
-            raise ConfigError(f"basin: {self.dir} holds chunks but no manifest; use another --out or delete it")
-        else:
-            _atomic(man, lambda f: f.write(json.dumps({"hash": digest, "n_chunks": n_chunks}).encode()))
-
-    def path(self, i: int) -> Path:
-        return self.dir / f"chunk_{i:06d}.npz"
-
-    def load(self, i: int) -> Result | None:
-        try:
-            with np.load(self.path(i)) as f:
-                return Result(*(f[k] for k in ARRAYS))
-        except (OSError, ValueError, KeyError):
-            return None
-
-    def save(self, i: int, r: Result):
-        _atomic(self.path(i), lambda f: np.savez(f, **{k: getattr(r, k) for k in ARRAYS}))
-
-    def missing(self) -> list[int]:
-        return [i for i in range(self.n_chunks) if not self.path(i).exists()]
+def _chunk(i: int) -> str:
+    return f"chunk_{i:06d}"
 
 
-def _atomic(path: Path, write):
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def _load(store: Store, i: int) -> Result | None:
+    d = store.load(_chunk(i))
+    return None if d is None or any(k not in d for k in ARRAYS) else Result(*(d[k] for k in ARRAYS))
+
+
+def _missing(store: Store, n_chunks: int) -> list[int]:
+    return [i for i in range(n_chunks) if not store.has(_chunk(i))]
 
 
 def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
@@ -307,9 +276,9 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     z_star = np.asarray(gait.z)
     zs, group, group_names = states(sp, z_star)
     n_chunks = -(-len(zs) // sp.chunk)
-    store = Store(out, digest(cfg, zs, z_star), n_chunks)
+    store = Store(out / "chunks", digest(cfg, zs, z_star), "basin", {"n_chunks": n_chunks})
     k, n_parts = part or (jax.process_index(), jax.process_count())
-    todo = [i for i in store.missing() if i % n_parts == k]
+    todo = [i for i in _missing(store, n_chunks) if i % n_parts == k]
     n_mine, n_left = len(range(k, n_chunks, n_parts)), len(todo)
     if max_chunks is not None:
         todo = todo[:max_chunks]
@@ -317,7 +286,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
 
     def which():
         for i in todo:
-            if not store.path(i).exists():
+            if not store.has(_chunk(i)):
                 ran.append(i)
                 yield i
 
@@ -327,7 +296,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     t_run, first, ics = time.time(), None, 0
     for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
                            sp.chunk, sp.batch, devices=devices, which=which(), stop_near=sp.stop_near):
-        store.save(i, r)
+        store.save(_chunk(i), {k: getattr(r, k) for k in ARRAYS})
         first, ics = first or time.time() - t_run, ics + len(r.outcome)
         bar.update(1)
     bar.close()
@@ -338,9 +307,9 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
         multihost_utils.sync_global_devices("jaxwalk-basin")
         if jax.process_index() != 0:
             return None
-    if store.missing():
+    if _missing(store, n_chunks):
         return None
-    parts = [store.load(i) for i in range(n_chunks)]
+    parts = [_load(store, i) for i in range(n_chunks)]
     res = Result(*(np.concatenate([getattr(r, k) for r in parts]) for k in ARRAYS))
     timing = {"wall_time_s": time.time() - t_start, "chunks_run": len(ran), "run_s": run_s,
               "first_chunk_s": first, "ics_per_s": ics / run_s if ran else None}
@@ -349,9 +318,9 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
               "failed_step": res.failed_step, "final_state": res.z, "group": group,
               "group_names": np.array(group_names), "outcome_names": np.array(OUTCOMES),
               "coordinates": np.array(cfg.model.section.coordinates), "z_star": z_star}
-    _atomic(out / "basin.npz", lambda f: np.savez(f, **arrays))
+    atomic(out / "basin.npz", lambda f: np.savez(f, **arrays))
     summary["files"] = ["basin.npz", "summary.json"] + plots_of(cfg, sp, z_star, res, out, plots)
-    _atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     return summary
 
 

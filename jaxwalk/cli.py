@@ -1,4 +1,4 @@
-"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | basin | params``: parse, call :mod:`jaxwalk.runs`, write.
+"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | basin | search | params``: parse, call :mod:`jaxwalk.runs`, write.
 
 Errors in the input (config, --set) print one line and exit with status 2.
 """
@@ -123,17 +123,22 @@ def cmd_optimize(args) -> int:
     return 0
 
 
+def _part(args):
+    """``(K, P)`` of ``--part K/P`` (None without it); checks ``--max-chunks``."""
+    if args.max_chunks is not None and args.max_chunks < 1:
+        raise ConfigError(f"--max-chunks: must be >= 1, got {args.max_chunks}")
+    if args.part is None:
+        return None
+    k, _, n = args.part.partition("/")
+    if not (k.isdigit() and n.isdigit() and int(k) < int(n)):
+        raise ConfigError(f"--part: expected K/P with 0 <= K < P (e.g. 0/2), got {args.part!r}")
+    return int(k), int(n)
+
+
 def cmd_basin(args) -> int:
     from . import basin
 
-    if args.max_chunks is not None and args.max_chunks < 1:
-        raise ConfigError(f"--max-chunks: must be >= 1, got {args.max_chunks}")
-    part = None
-    if args.part is not None:
-        k, _, n = args.part.partition("/")
-        if not (k.isdigit() and n.isdigit() and int(k) < int(n)):
-            raise ConfigError(f"--part: expected K/P with 0 <= K < P (e.g. 0/2), got {args.part!r}")
-        part = (int(k), int(n))
+    part = _part(args)
     cfg = load(args.config, tuple(args.set))
     basin.spec(cfg)  # config errors before any compiling
     out = _out(args, "basin")
@@ -145,6 +150,27 @@ def cmd_basin(args) -> int:
     curve = ", ".join(f"{r['radius']:g}: {r['fraction_converged']:.3f}" for r in radii)
     print(f"{cfg.model.name}: {s['n']} states, {s['fraction_converged']:.3f} converged"
           f"{f' (by radius: {curve})' if curve else ''} in {s['wall_time_s']:.0f} s -> {out}/summary.json")
+    return 0
+
+
+def cmd_search(args) -> int:
+    from . import search
+
+    part = _part(args)
+    cfg = load(args.config, tuple(args.set))
+    base_dir = Path(args.config).parent
+    search.spec(cfg, base_dir)  # config errors before any compiling
+    out = _out(args, "search")
+    s = search.run(cfg, out, base_dir, part=part, max_chunks=args.max_chunks)
+    if s is None:
+        print(f"search: stopped with chunks left; run the same command again to resume -> {out}")
+        return 0
+    best = s["best"]
+    b = "no gait" if best is None else (f"most stable rho {best['spectral_radius']:.4g} at "
+                                       + ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items()))
+    print(f"{cfg.model.name}: {s['n_points']} points, {s['counts'].get('converged', 0)} with a gait, "
+          f"{s['n_stable_points']} stable, {len(s['families'])} families; {b} "
+          f"({s['wall_time_s']:.0f} s) -> {out}/summary.json")
     return 0
 
 
@@ -204,6 +230,15 @@ def parser() -> argparse.ArgumentParser:
     sp.add_argument("--part", metavar="K/P", help="run only the chunks i with i mod P = K (split a run "
                     "over independent jobs; the one that finds no chunk missing writes the outputs)")
     sp.set_defaults(fn=cmd_basin)
+    sp = sub.add_parser("search", help="batched Newton over a box of parameters: where gaits exist, "
+                        "are stable, and their families ([search] table)")
+    sp.add_argument("config")
+    sp.add_argument("--out", help="output folder (default out/<config>/search); rerun to resume")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
+    sp.add_argument("--part", metavar="K/P", help="run only the chunks i with i mod P = K of each pass; "
+                    "rerun once every part is done to go on")
+    sp.set_defaults(fn=cmd_search)
     sp = sub.add_parser("params", help="list a model's parameters, defaults and bounds")
     sp.add_argument("model")
     sp.set_defaults(fn=cmd_params)

@@ -13,6 +13,7 @@ A config names a zoo model and gives (all optional but ``model``)::
     [fixedpoint]  # tol, max_iter
     [optimize]    # read by `jaxwalk optimize` (jaxwalk.optimize)
     [basin]       # read by `jaxwalk basin` (jaxwalk.basin)
+    [search]      # read by `jaxwalk search` (jaxwalk.search)
 
 ``--set key.sub=value`` overrides (``value`` is read as TOML, else as a string).
 Every problem raises :class:`ConfigError` naming the field.
@@ -52,8 +53,8 @@ SECTIONS = {
         "max_iter": ("int", 40, (1, 10_000)),
     },
 }
-# Tables a command validates itself (jaxwalk.optimize, jaxwalk.basin): kept as given.
-COMMAND_TABLES = ("optimize", "basin")
+# Tables a command validates itself (jaxwalk.optimize, jaxwalk.basin, jaxwalk.search): kept as given.
+COMMAND_TABLES = ("optimize", "basin", "search")
 TOP = {"model", "description", "options", "params", "initial", "start", "base", *SECTIONS, *COMMAND_TABLES}
 
 

@@ -305,3 +305,113 @@ def survival_curve(radii, counts, outcome_names, path, title=""):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+OUTCOME_COLOURS.update({"singular": "#aec7e8", "diverged": "#c49c94"})
+
+
+def _search_panel(ax, xs, ys, rho, status, outcome_names, labels, fig):
+    """One 2-D search map on ``ax``: spectral radius of each point's most stable gait
+    (colour), the rho = 1 contour (black), the existence boundary (white dashes),
+    and, where no gait exists, the points' failure (hatched categories)."""
+    from matplotlib.colors import ListedColormap
+
+    rho = np.where(np.isfinite(rho), rho, np.nan)
+    ext = [xs[0], xs[-1], ys[0], ys[-1]] if len(xs) > 1 and len(ys) > 1 else None
+    colours = [OUTCOME_COLOURS.get(n, "#aaaaaa") for n in outcome_names]
+    fail = np.where(np.isnan(rho), status, np.nan).T
+    ax.imshow(fail, origin="lower", extent=ext, aspect="auto", interpolation="nearest",
+              cmap=ListedColormap(colours), vmin=-0.5, vmax=len(colours) - 0.5, alpha=0.55)
+    im = ax.imshow(rho.T, origin="lower", extent=ext, aspect="auto", interpolation="nearest", cmap="viridis",
+                   vmin=0.0, vmax=max(1.2, float(np.nanmax(rho)) if np.isfinite(rho).any() else 1.2))
+    fig.colorbar(im, ax=ax, label="spectral radius of the most stable gait")
+    if len(xs) > 1 and len(ys) > 1:
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        if np.nanmin(rho, initial=np.inf) < 1 < np.nanmax(rho, initial=-np.inf):
+            ax.contour(X, Y, np.nan_to_num(rho, nan=2.0), levels=[1.0], colors="k", linewidths=1.5)
+        exists = np.isfinite(rho).astype(float)
+        if 0 < exists.mean() < 1:
+            ax.contour(X, Y, exists, levels=[0.5], colors="w", linestyles="--", linewidths=1.2)
+    present = sorted(set(int(c) for c in np.asarray(status)[np.isnan(rho)].ravel()))
+    from matplotlib.patches import Patch
+
+    if present:
+        ax.legend(handles=[Patch(color=colours[c], label=f"no gait: {outcome_names[c]}") for c in present],
+                  fontsize=7, loc="upper right")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+
+
+def search_map(xs, ys, rho, status, outcome_names, labels, path, title=""):
+    """Spectral radius over a 2-D grid (``rho (nx, ny)``, inf where no gait), its
+    rho = 1 contour, the existence boundary and the failures where no gait exists."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    _search_panel(ax, xs, ys, rho, status, outcome_names, labels, fig)
+    ax.set_title("black: rho = 1; white dashes: where gaits exist", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+UNITS = {"period": "s", "speed": "m/s", "step_length": "m"}
+
+
+def search_quantities(xs, ys, maps: dict, labels, path, title=""):
+    """One panel per quantity ``{name: (nx, ny)}`` of each point's most stable gait."""
+    n = max(1, len(maps))
+    cols = min(3, n)
+    rows = -(-n // cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.8 * rows), squeeze=False)
+    ext = [xs[0], xs[-1], ys[0], ys[-1]] if len(xs) > 1 and len(ys) > 1 else None
+    for a, (name, v) in zip(axs.ravel(), maps.items()):
+        im = a.imshow(np.asarray(v, float).T, origin="lower", extent=ext, aspect="auto", interpolation="nearest")
+        fig.colorbar(im, ax=a, label=f"{name} [{UNITS[name]}]" if name in UNITS else name)
+        a.set_xlabel(labels[0])
+        a.set_ylabel(labels[1])
+        a.set_title(name, fontsize=9)
+    for a in axs.ravel()[len(maps):]:
+        a.axis("off")
+    fig.suptitle(title + " (most stable gait per point; blank: none)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def search_slices(xs, ys, zs, rho, status, outcome_names, labels, path, title=""):
+    """Search maps of a 3-D grid at some values ``zs`` of its third field."""
+    n = len(zs)
+    cols = min(3, n)
+    rows = -(-n // cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(5.6 * cols, 4.2 * rows), squeeze=False)
+    for k, a in enumerate(axs.ravel()[:n]):
+        _search_panel(a, xs, ys, rho[:, :, k], status[:, :, k], outcome_names, labels[:2], fig)
+        a.set_title(f"{labels[2]} = {zs[k]:.4g}", fontsize=9)
+    for a in axs.ravel()[n:]:
+        a.axis("off")
+    fig.suptitle(title + " (black: rho = 1; white dashes: where gaits exist)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def search_branches(x, rho, states, family, label, coordinates, path, title=""):
+    """1-D search: spectral radius and the first section coordinate of every gait
+    against the parameter, one colour per family."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for f in sorted(set(np.asarray(family).tolist())):
+        m = np.asarray(family) == f
+        o = np.argsort(x[m])
+        a.plot(x[m][o], rho[m][o], "o-", ms=3, label=f"family {f}")
+        b.plot(x[m][o], states[m][o, 0], "o-", ms=3, label=f"family {f}")
+    a.axhline(1.0, color="k", lw=0.8, ls="--")
+    a.set_ylabel("spectral radius")
+    b.set_ylabel(f"{coordinates[0]} at the section")
+    for ax in (a, b):
+        ax.set_xlabel(label)
+        if len(x):
+            ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,7 +1,7 @@
 """Program size and compile cost of the step map, before -> after in one run.
 
 For each model: StableHLO lines of ``jax.jit(f).lower(...)``, Python trace seconds,
-lowering seconds, XLA compile seconds and one run, for ``f`` = ``step`` and
+lowering seconds, XLA compile seconds, the first run and the best of 5 more, for ``f`` = ``step`` and
 ``jacfwd(step)``. A model with a mode table is measured twice: on its table (one
 ``diffeqsolve`` in a loop over the domains) and, as the baseline, on its unrolled
 domains (``modes=None``: one solve per domain), in the same process.
@@ -48,9 +48,12 @@ def measure(model, p, z, solver, what: str, compile_: bool = True) -> dict:
         t3 = time.perf_counter()
         jax.block_until_ready(compiled(z, p))
         t4 = time.perf_counter()
-        jax.block_until_ready(compiled(z, p))
-        out.update(compile_s=round(t3 - t2, 2), first_run_s=round(t4 - t3, 4),
-                   run_s=round(time.perf_counter() - t4, 4))
+        runs = []
+        for _ in range(5):  # best of 5: one run is noisy
+            t5 = time.perf_counter()
+            jax.block_until_ready(compiled(z, p))
+            runs.append(time.perf_counter() - t5)
+        out.update(compile_s=round(t3 - t2, 2), first_run_s=round(t4 - t3, 4), run_s=round(min(runs), 4))
     out["peak_rss_mb"] = round(_rss_mb())
     return out
 

@@ -3,3 +3,4 @@
 from .fixedpoint import Gait, eigenvalues, find_gait, gait_status, linearise
 from .continuation import Branch, classify, continue_gait
 from .sensitivity import QUANTITIES, fixed_point, quantities
+from .batched import Lanes, find_gaits

@@ -43,6 +43,23 @@ def linearise(model: HybridModel, z: Array, p, solver: Solver):
     return _jacobian(model, z, p, solver.replace(adjoint="forward"))
 
 
+def _iterate(z, J, z1, eps):
+    """One host Newton iteration from ``(dP/dz, P(z))`` at ``z``: ``(z_next, small)``
+    (``small``: optimistix.Newton's Cauchy termination holds), ``None`` if
+    ``dP/dz - I`` is singular."""
+    f = z1 - z
+    try:
+        diff = np.linalg.solve(J - np.eye(z.shape[0]), -f)
+    except np.linalg.LinAlgError:
+        return None
+    small = np.max(np.abs(diff) / (eps + eps * np.abs(z))) < 1 and np.max(np.abs(f)) < eps
+    return z + diff, small
+
+
+def _usable(J, z1, z, status) -> bool:
+    return status == OK and bool(np.all(np.isfinite(z1 - z)) and np.all(np.isfinite(J)))
+
+
 def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10, max_iter: int = 40):
     """Newton on ``F(z) = P(z) - z`` from the host, on the one compiled program
     :func:`linearise` (``(dP/dz, P(z), info)``) that also gives the eigenvalues: no
@@ -57,16 +74,13 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
     lin = linearise(model, jnp.asarray(z), p, solver)
     for k in range(max_iter):
         J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
-        f = z1 - z
-        if int(info.status) != OK or not np.all(np.isfinite(f)) or not np.all(np.isfinite(J)):
+        if not _usable(J, z1, z, int(info.status)):
             z = np.asarray(z0, float)
             return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
-        try:
-            diff = np.linalg.solve(J - np.eye(z.shape[0]), -f)
-        except np.linalg.LinAlgError:
+        it = _iterate(z, J, z1, eps)
+        if it is None:
             return jnp.asarray(z), k, lin
-        small = np.max(np.abs(diff) / (eps + eps * np.abs(z))) < 1 and np.max(np.abs(f)) < eps
-        z = z + diff
+        z, small = it
         lin = linearise(model, jnp.asarray(z), p, solver)
         if small:
             return jnp.asarray(z), k + 1, lin

@@ -4,7 +4,8 @@ reset, each indexed by the domain (a row of the model's mode table).
 A :class:`Modes` is what :func:`jaxwalk.simulate.step` integrates when a model
 has one: the step runs as one ``lax.fori_loop`` over the cycle's domains around a
 single ``diffeqsolve``, so the dynamics are traced into the program once per use
-site, not once per domain and use site. Every state is *padded* to the largest
+site, not once per domain and use site (and once in all, per transformation,
+where a table wraps them in ``eqx.filter_jit``, as the biped's does). Every state is *padded* to the largest
 domain: ``x = (q, qd)``, ``(2n,)`` with ``n = max(dims)``; domain ``d`` uses the
 first ``dims[d]`` coordinates and its padding stays exactly zero (its mass matrix
 is the identity there, nothing forces it).
