@@ -222,23 +222,19 @@ def parser() -> argparse.ArgumentParser:
     sp.add_argument("--verify-steps", type=int, default=50,
                     help="steps walked when re-simulating the final gait from scratch (default 50; 0: none)")
     sp.set_defaults(fn=cmd_optimize)
-    sp = sub.add_parser("basin", help="basins of attraction: 2-D slices, survival curve ([basin] table)")
-    sp.add_argument("config")
-    sp.add_argument("--out", help="output folder (default out/<config>/basin); rerun to resume")
-    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
-    sp.add_argument("--part", metavar="K/P", help="run only the chunks i with i mod P = K (split a run "
-                    "over independent jobs; the one that finds no chunk missing writes the outputs)")
-    sp.set_defaults(fn=cmd_basin)
-    sp = sub.add_parser("search", help="batched Newton over a box of parameters: where gaits exist, "
-                        "are stable, and their families ([search] table)")
-    sp.add_argument("config")
-    sp.add_argument("--out", help="output folder (default out/<config>/search); rerun to resume")
-    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
-    sp.add_argument("--part", metavar="K/P", help="run only the chunks i with i mod P = K of each pass; "
-                    "rerun once every part is done to go on")
-    sp.set_defaults(fn=cmd_search)
+    for name, fn, helptext, part in (
+        ("basin", cmd_basin, "basins of attraction: 2-D slices, survival curve ([basin] table)",
+         "split a run over independent jobs; the one that finds no chunk missing writes the outputs"),
+        ("search", cmd_search, "batched Newton over a box of parameters: where gaits exist, are stable, "
+         "and their families ([search] table)", "of each pass; rerun once every part is done to go on"),
+    ):
+        sp = sub.add_parser(name, help=helptext)
+        sp.add_argument("config")
+        sp.add_argument("--out", help=f"output folder (default out/<config>/{name}); rerun to resume")
+        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+        sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
+        sp.add_argument("--part", metavar="K/P", help=f"run only the chunks i with i mod P = K ({part})")
+        sp.set_defaults(fn=fn)
     sp = sub.add_parser("params", help="list a model's parameters, defaults and bounds")
     sp.add_argument("model")
     sp.set_defaults(fn=cmd_params)

@@ -76,6 +76,27 @@ def _in_bounds(where, v, s):
         raise ConfigError(f"{where}: {v} is outside the range of the parameter ({lo}, {hi}] ({s['doc']})")
 
 
+def _fields(where, table, known, form) -> tuple:
+    """1 to 3 parameter fields, each ``[lo, hi]`` or (grid) ``[lo, hi, n]``, inside
+    the fields' bounds: ``((lo, hi[, n]), ...)``."""
+    _keys(where, table, tuple(known))
+    if not 1 <= len(table) <= 3:
+        raise ConfigError(f"{where}: expected 1 to 3 parameter fields, got {len(table)}")
+    size, out = form.count(",") + 1, []
+    for name, v in table.items():
+        w = f"{where}.{name}"
+        if not isinstance(v, list) or len(v) != size:
+            raise ConfigError(f"{w}: expected {form}, got {v!r}")
+        lo, hi = (float(_num(f"{w}[{i}]", v[i], lo=None)) for i in (0, 1))
+        n = _num(f"{w}[2]", v[2], "int", lo=1, hi=10_000, open_lo=False) if size == 3 else 2
+        if n > 1 and not lo < hi:
+            raise ConfigError(f"{w}: expected lo < hi, got {lo} and {hi}")
+        for x in (lo, hi):
+            _in_bounds(w, x, known[name])
+        out.append((lo, hi, n) if size == 3 else (lo, hi))
+    return tuple(out)
+
+
 def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[str, ...]]:
     _keys("search.guesses", t, ("initial", "configs", "perturb"))
     names = cfg.model.section.coordinates
@@ -124,23 +145,8 @@ def spec(cfg: Config, base_dir=".") -> Spec:
         raise ConfigError("search: give exactly one of [search.grid] and [search.sample]")
     grid = sample = None
     if "grid" in t:
-        g = t["grid"]
-        _keys("search.grid", g, tuple(known))
-        if not 1 <= len(g) <= 3:
-            raise ConfigError(f"search.grid: expected 1 to 3 parameter fields, got {len(g)}")
-        axes = []
-        for name, v in g.items():
-            w = f"search.grid.{name}"
-            if not isinstance(v, list) or len(v) != 3:
-                raise ConfigError(f"{w}: expected [lo, hi, n], got {v!r}")
-            lo, hi = (float(_num(f"{w}[{i}]", v[i], lo=None)) for i in (0, 1))
-            n = _num(f"{w}[2]", v[2], "int", lo=1, hi=10_000, open_lo=False)
-            if n > 1 and not lo < hi:
-                raise ConfigError(f"{w}: expected lo < hi, got {lo} and {hi}")
-            for x in (lo, hi):
-                _in_bounds(w, x, known[name])
-            axes.append((lo, hi, n))
-        fields, grid = tuple(g), tuple(axes)
+        axes = _fields("search.grid", t["grid"], known, "[lo, hi, n]")
+        fields, grid = tuple(t["grid"]), axes
         if math.prod(a[2] for a in axes) > 1_000_000:
             raise ConfigError("search.grid: more than 1,000,000 points")
     else:
@@ -149,20 +155,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
         n = _num("search.sample.n", s.get("n", 100), "int", lo=1, hi=1_000_000, open_lo=False)
         seed = _num("search.sample.seed", s.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
         box = s.get("box", {})
-        _keys("search.sample.box", box, tuple(known))
-        if not 1 <= len(box) <= 3:
-            raise ConfigError(f"search.sample.box: expected 1 to 3 parameter fields, got {len(box)}")
-        ranges = []
-        for name, v in box.items():
-            w = f"search.sample.box.{name}"
-            if not isinstance(v, list) or len(v) != 2:
-                raise ConfigError(f"{w}: expected [lo, hi], got {v!r}")
-            lo, hi = (float(_num(f"{w}[{i}]", v[i], lo=None)) for i in (0, 1))
-            if not lo < hi:
-                raise ConfigError(f"{w}: expected lo < hi, got {lo} and {hi}")
-            for x in (lo, hi):
-                _in_bounds(w, x, known[name])
-            ranges.append((lo, hi))
+        ranges = _fields("search.sample.box", box, known, "[lo, hi]")
         fields, sample = tuple(box), (n, seed, tuple(ranges))
     guesses, labels = _guesses(cfg, t.get("guesses", {}), Path(base_dir))
     fp = cfg.settings["fixedpoint"]
