@@ -323,8 +323,8 @@ def _search_panel(ax, xs, ys, rho, status, outcome_names, labels, fig):
     ax.imshow(fail, origin="lower", extent=ext, aspect="auto", interpolation="nearest",
               cmap=ListedColormap(colours), vmin=-0.5, vmax=len(colours) - 0.5, alpha=0.55)
     im = ax.imshow(rho.T, origin="lower", extent=ext, aspect="auto", interpolation="nearest", cmap="viridis",
-                   vmin=0.0, vmax=max(1.2, float(np.nanmax(rho)) if np.isfinite(rho).any() else 1.2))
-    fig.colorbar(im, ax=ax, label="spectral radius of the most stable gait")
+                   vmin=0.0, vmax=2.0)  # one scale for every map: rho above 2 saturates
+    fig.colorbar(im, ax=ax, label="spectral radius of the most stable gait", extend="max")
     if len(xs) > 1 and len(ys) > 1:
         X, Y = np.meshgrid(xs, ys, indexing="ij")
         if np.nanmin(rho, initial=np.inf) < 1 < np.nanmax(rho, initial=-np.inf):

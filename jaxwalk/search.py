@@ -365,6 +365,8 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None)
     summary, arrays = summarize(cfg, sp, pts, nbrs, lanes, timing)
     atomic(out / "search.npz", lambda f: np.savez(f, **arrays))
     summary["files"] = ["search.npz", "summary.json"] + plots_of(cfg, sp, pts, arrays, out, plots)
+    summary["wall_time_s"] = time.time() - t_start  # this process's: a resumed run counts only its own part
+    summary["points_per_s"] = len(pts) / summary["wall_time_s"]
     atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     return summary
 

@@ -351,7 +351,7 @@ def test_paper_initial_condition_reaches_knee_lock_near_x_star(paper_flow):
 
 
 def test_ground_checks_flag_the_paper_gait(first_step):
-    """MODEL.md: with the paper's gains the controlled-symmetries stance-ankle torque
+    """The model (knees_feet.py): with the paper's gains the controlled-symmetries stance-ankle torque
     (~0.8 N m) puts the centre of pressure behind the 5 cm heel: a real flat foot
     would tip. ``build(ground_checks=True)`` makes that the ``tip`` failure; the
     default model (the paper's) only reports it."""
@@ -372,7 +372,7 @@ def test_ground_checks_flag_the_paper_gait(first_step):
 
 @pytest.mark.parametrize("dom, coords", [("hl", (1, 2, 3)), ("tl", (0, 1, 2))])
 def test_partial_controlled_symmetries_shapes_the_actuated_block(first_step, dom, coords):
-    """Eq. 12 as MODEL.md applies it: hl shapes (th_st, th_nst, th_nsf) through B's
+    """Eq. 12 as the model applies it: hl shapes (th_st, th_nst, th_nsf) through B's
     matching rows; tl the first 3 coordinates with the top-left 3x3 block, and the
     swing ankle gets nothing."""
     _, info = first_step

@@ -41,3 +41,19 @@ def test_paper_toml_is_a_stable_fixed_point_that_walks_50_steps():
     assert len(infos) == 30 and all(int(i.status) == OK for i in infos)
     err = float(jnp.max(jnp.abs(zs[-1] - z)))
     assert err < 10 * rho**30 * d, err
+
+
+def test_the_searched_gait_at_the_papers_gamma_is_stable_and_walks():
+    """configs/paper_gamma008.toml, the most stable point of ``jaxwalk search
+    configs/search_paper.toml`` re-solved at rtol 1e-10: at the paper's gamma = 0.08,
+    a fixed point to 1e-10, every eigenvalue inside the unit circle, 50 steps walked
+    (the same compiled programs as the test above: only parameters change)."""
+    cfg = load(PAPER.with_name("paper_gamma008.toml"))
+    assert float(cfg.params.gamma) == 0.08
+    z = jnp.asarray(cfg.initial)
+    J, z1, info = linearise(cfg.model, z, cfg.params, cfg.solver)
+    assert int(info.status) == OK and float(jnp.max(jnp.abs(z1 - z))) < 1e-10
+    assert float(np.abs(eigenvalues(J)).max()) < 1.0
+    zs, infos = walk(cfg.model, z, cfg.params, cfg.solver, 50)
+    assert len(infos) == 50 and all(int(i.status) == OK for i in infos)
+    assert np.max(np.abs(np.asarray(zs[-1]) - np.asarray(z))) < 1e-8

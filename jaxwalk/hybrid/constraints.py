@@ -1,6 +1,6 @@
 """Holonomic constraints and their multipliers (paper eqs. 5, 6, 8).
 
-Sign convention (MODEL.md): ``M qdd + C qd + N = B u + A^T lambda``, so ``lambda``
+Sign convention (the biped's, jaxwalk/models/knees_feet.py): ``M qdd + C qd + N = B u + A^T lambda``, so ``lambda``
 is the physical contact force on the robot. With ``h = C qd + N`` and
 ``a = Adot qd``:
 
