@@ -108,18 +108,22 @@ def _unknown(where: str, keys, allowed):
         raise ConfigError(f"{where}{extra[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
+def in_bounds(where: str, v: float, s: dict) -> float:
+    """``v`` if it lies inside the bounds of the parameter spec ``s`` (:func:`jaxwalk.params.specs`)."""
+    lo, hi = s["lo"], s["hi"]
+    if lo is not None and (v <= lo if s["open_lo"] else v < lo):
+        raise ConfigError(f"{where}: must be {'>' if s['open_lo'] else '>='} {lo}, got {v} ({s['doc']}): outside the range of the parameter")
+    if hi is not None and v > hi:
+        raise ConfigError(f"{where}: must be <= {hi}, got {v} ({s['doc']}): outside the range of the parameter")
+    return v
+
+
 def _params(module, table: dict):
     spec = specs(module.Params)
     _unknown("params.", table, spec)
     values = {}
     for name, s in spec.items():
-        v = float(_number(f"params.{name}", table.get(name, s["default"]), "float"))
-        lo, hi = s["lo"], s["hi"]
-        if lo is not None and (v <= lo if s["open_lo"] else v < lo):
-            raise ConfigError(f"params.{name}: must be {'>' if s['open_lo'] else '>='} {lo}, got {v} ({s['doc']})")
-        if hi is not None and v > hi:
-            raise ConfigError(f"params.{name}: must be <= {hi}, got {v} ({s['doc']})")
-        values[name] = v
+        values[name] = in_bounds(f"params.{name}", float(_number(f"params.{name}", table.get(name, s["default"]), "float")), s)
     return values
 
 

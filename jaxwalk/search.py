@@ -38,7 +38,7 @@ from .analysis.batched import OUTCOME, OUTCOMES, find_gaits, stack
 from .analysis.fixedpoint import eigenvalues
 from .analysis.sensitivity import QUANTITIES, quantities
 from .basin import _keys, _num
-from .config import Config, ConfigError, load
+from .config import Config, ConfigError, in_bounds, load
 from .params import replace, specs
 from .progress import Progress
 from .store import Store, atomic
@@ -64,18 +64,6 @@ class Spec:
     max_passes: int
 
 
-def _field(where, name, known):
-    if name not in known:
-        raise ConfigError(f"{where}: not a parameter of the model (one of {', '.join(known)})")
-    return name
-
-
-def _in_bounds(where, v, s):
-    lo, hi = s["lo"], s["hi"]
-    if lo is not None and (v <= lo if s["open_lo"] else v < lo) or hi is not None and v > hi:
-        raise ConfigError(f"{where}: {v} is outside the range of the parameter ({lo}, {hi}] ({s['doc']})")
-
-
 def _fields(where, table, known, form) -> tuple:
     """1 to 3 parameter fields, each ``[lo, hi]`` or (grid) ``[lo, hi, n]``, inside
     the fields' bounds: ``((lo, hi[, n]), ...)``."""
@@ -92,7 +80,7 @@ def _fields(where, table, known, form) -> tuple:
         if n > 1 and not lo < hi:
             raise ConfigError(f"{w}: expected lo < hi, got {lo} and {hi}")
         for x in (lo, hi):
-            _in_bounds(w, x, known[name])
+            in_bounds(w, x, known[name])
         out.append((lo, hi, n) if size == 3 else (lo, hi))
     return tuple(out)
 
