@@ -10,7 +10,7 @@ The ``[basin]`` table of a config (validated by :func:`spec`)::
     batch = 128         # lanes per batched call (a multiple of the device count)
     [[basin.slices]]    # any number: a grid over two section coordinates,
     coords = ["th_st", "thd_st"]   # the others held at the fixed point
-    resolution = 100    # or [nx, ny]
+    resolution = 101    # or [nx, ny]; odd: z* is the centre point
     half_widths = [0.1, 1.0]       # the grid spans z* +- half_widths
     [basin.survival]    # perturbations in all coordinates, by radius
     radii = [0.01, 0.03, 0.1]
@@ -36,18 +36,19 @@ written meanwhile is skipped, and the job that finds none missing writes them.
 import hashlib
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
-import jax
 import numpy as np
 
-from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
-from .batch import OUTCOMES, Result, check_batch, run_chunks
-from .config import Config, ConfigError
-from .progress import Progress
+from .config import Config, ConfigError, keys_of as _keys, number as _num
 from .store import Store, atomic
+
+# JAX (jaxwalk.batch, jaxwalk.analysis) is imported where the work starts: spec()
+# checks a [basin] table without it.
 
 DISTRIBUTIONS = ("ball", "sphere", "cube")
 ARRAYS = ("outcome", "survived", "failed_step", "z")  # fields of a chunk file
@@ -82,24 +83,6 @@ class Spec:
 
 # ---- validation ---------------------------------------------------------------------------
 
-def _num(where, v, kind="float", lo=None, hi=None, open_lo=True):
-    ok = (isinstance(v, int) if kind == "int" else isinstance(v, (int, float))) and not isinstance(v, bool)
-    if not ok or not math.isfinite(v):
-        raise ConfigError(f"{where}: expected {'an integer' if kind == 'int' else 'a finite number'}, got {v!r}")
-    if lo is not None and (v <= lo if open_lo else v < lo) or hi is not None and v > hi:
-        lo_s = "-inf" if lo is None else lo
-        raise ConfigError(f"{where}: must be in {'(' if open_lo else '['}{lo_s}, {hi if hi is not None else 'inf'}], got {v}")
-    return v
-
-
-def _keys(where, table, allowed):
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table, got {table!r}")
-    extra = sorted(set(table) - set(allowed))
-    if extra:
-        raise ConfigError(f"{where}.{extra[0]}: unknown key (allowed: {', '.join(allowed)})")
-
-
 def _pair(where, v, kind, **rng):
     if kind == "int" and isinstance(v, int) and not isinstance(v, bool):
         v = [v, v]
@@ -116,7 +99,9 @@ def _slice(where, t, names) -> Slice:
     c = t["coords"]
     if not isinstance(c, list) or len(c) != 2 or c[0] == c[1] or any(x not in names for x in c):
         raise ConfigError(f"{where}.coords: expected 2 different section coordinates of {', '.join(names)}, got {c!r}")
-    res = _pair(f"{where}.resolution", t["resolution"], "int", lo=2, hi=4000, open_lo=False)
+    res = _pair(f"{where}.resolution", t["resolution"], "int", lo=3, hi=4001, open_lo=False)
+    if any(n % 2 == 0 for n in res):
+        raise ConfigError(f"{where}.resolution: must be odd, so that the fixed point is a grid point, got {list(res)}")
     hw = _pair(f"{where}.half_widths", t["half_widths"], "float", lo=0.0)
     return Slice((names.index(c[0]), names.index(c[1])), res, hw)
 
@@ -144,7 +129,7 @@ def spec(cfg: Config) -> Spec:
         raise ConfigError("basin: the config has no [basin] table")
     t = cfg.raw["basin"]
     _keys("basin", t, ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"))
-    names = cfg.model.section.coordinates
+    names = cfg.schema["section"]
     steps = _num("basin.steps", t.get("steps", 50), "int", lo=1, hi=100_000, open_lo=False)
     tol = float(_num("basin.tol", t.get("tol", 1e-6), lo=0.0, hi=1.0))
     stop_near = t.get("stop_near", False)
@@ -222,13 +207,22 @@ def _chunk(i: int) -> str:
     return f"chunk_{i:06d}"
 
 
-def _load(store: Store, i: int) -> Result | None:
+def _load(store: Store, i: int):
+    """Chunk ``i`` as a :class:`jaxwalk.batch.Result` (``None`` if absent or unreadable)."""
+    from .batch import Result
+
     d = store.load(_chunk(i))
     return None if d is None or any(k not in d for k in ARRAYS) else Result(*(d[k] for k in ARRAYS))
 
 
 def _missing(store: Store, n_chunks: int) -> list[int]:
     return [i for i in range(n_chunks) if not store.has(_chunk(i))]
+
+
+def _config_hash(cfg: Config) -> str:
+    """Hash of the validated config but ``basin.batch`` (which changes no result)."""
+    raw = {**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}
+    return hashlib.sha256(json.dumps(raw, sort_keys=True).encode()).hexdigest()
 
 
 def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
@@ -244,27 +238,85 @@ def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
 
 # ---- the run --------------------------------------------------------------------------------
 
-def gait_of(cfg: Config):
-    """The fixed point from ``cfg.initial`` (``ConfigError`` if Newton finds none)."""
+class Gait(NamedTuple):
+    z: np.ndarray  # (s,) the fixed point
+    residual: float
+    jacobian: np.ndarray  # (s, s) dP/dz there
+    status: str  # converged, not_converged or the failure of the step
+    failure: dict | None  # where the step failed (jaxwalk.runs.failure_of)
+
+
+def gait_of(cfg: Config, out: Path | None = None) -> Gait:
+    """Newton from ``cfg.initial``; kept in ``out/gait.npz`` under a hash of the
+    config's other tables, so that a resumed run does not solve it again."""
+    key = hashlib.sha256(json.dumps({k: v for k, v in cfg.raw.items() if k != "basin"},
+                                    sort_keys=True).encode()).hexdigest()
+    path = None if out is None else Path(out) / "gait.npz"
+    if path is not None and path.exists():
+        try:
+            with np.load(path) as f:
+                if str(f["key"]) == key:
+                    return Gait(f["z"], float(f["residual"]), f["jacobian"], "converged", None)
+        except (OSError, ValueError, KeyError):
+            pass
+    from .analysis.fixedpoint import find_gait, gait_status
+    from .runs import failure_of
+
     fp = cfg.settings["fixedpoint"]
     g = find_gait(cfg.model, cfg.initial, cfg.params, cfg.solver, fp["tol"], fp["max_iter"])
     status = gait_status(g, fp["tol"])
-    if status != "converged":
-        raise ConfigError(f"initial: Newton from [initial] found no gait ({status}, residual "
-                          f"{float(g.residual):.3g}); give a better guess")
-    return g
+    gait = Gait(np.asarray(g.z), float(g.residual), np.asarray(g.jacobian), status, failure_of(cfg.model, g.info))
+    if path is not None and status == "converged":
+        atomic(path, lambda f: np.savez(f, key=key, z=gait.z, residual=gait.residual, jacobian=gait.jacobian))
+    return gait
+
+
+def reach(sp: Spec, z_star) -> float:
+    """The largest ``|z - z*|_inf`` of the states (slices and survival)."""
+    r = [max(s.half_widths) for s in sp.slices]
+    if sp.survival is not None:
+        r.append(max(sp.survival.radii) * max(sp.survival.scale))
+    return max(r)
+
+
+def warnings_of(sp: Spec, rho: float, z_star, names=(), angles=()) -> list[str]:
+    """What a scientist should know before trusting the fractions: a state that
+    contracts at the gait's rate ``rho`` from the farthest perturbation is still
+    outside ``tol`` after ``steps`` steps (so 'converged' is out of its reach); a
+    slice wider than any walker's state (angles beyond pi/2 rad, rates beyond
+    20 rad/s of the gait). ``names``/``angles``: the section's coordinates and which
+    of them are angles."""
+    r = reach(sp, z_star)
+    out = []
+    if r * rho ** sp.steps > sp.tol:
+        need = math.ceil(math.log(sp.tol / r) / math.log(rho)) if 0 < rho < 1 else None
+        out.append(f"basin: rho^steps * r_max = {rho:.3g}^{sp.steps} * {r:.3g} = {r * rho ** sp.steps:.2g} > tol = "
+                   f"{sp.tol:g}: even states that return to the gait may count as not_converged"
+                   + (f" (steps >= {need} would do)" if need else " (the gait is not stable)"))
+    for k, sl in enumerate(sp.slices):
+        for i, h in zip(sl.coords, sl.half_widths):
+            angle = names and names[i] in angles
+            if h > (math.pi / 2 if angle else 20.0):
+                out.append(f"basin.slices[{k}].half_widths: {h:g} {'rad' if angle else 'rad/s'} on {names[i]} "
+                           f"reaches states no walker has; most of the slice will fall at once")
+    return out
 
 
 def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=None,
-        part: tuple[int, int] | None = None) -> dict | None:
+        part: tuple[int, int] | None = None, started: float | None = None) -> dict | None:
     """Run (or resume) the basin study of ``cfg`` into ``out``: the missing chunks
     ``i`` with ``i mod P = k``, ``(k, P) = part`` (default: this process of
     ``jax.distributed``'s). Returns the summary once every chunk is done (and
     writes ``basin.npz``, ``summary.json`` and the pictures), ``None`` if chunks
-    remain (``max_chunks`` reached, or other parts')."""
-    from . import plots
+    remain (``max_chunks`` reached, or other parts'). ``started``: when the command
+    began (``wall_time_s`` counts from it; default now)."""
+    import jax
 
-    t_start = time.time()
+    from . import plots
+    from .batch import OUTCOMES, Result, check_batch, run_chunks
+    from .progress import Progress, note
+
+    t_start = time.time() if started is None else started
     sp = spec(cfg)
     devices = tuple(devices if devices is not None else jax.local_devices())
     try:
@@ -272,11 +324,26 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     except ValueError as e:
         raise ConfigError(f"basin.batch: {e}") from None
     out = Path(out)
-    gait = gait_of(cfg)
+    config_hash = _config_hash(cfg)
+    Store.refuse_other(out / "chunks", "config", config_hash, "basin")  # before Newton
+    gait = gait_of(cfg, out)
+    if gait.status != "converged":
+        s = {"command": "basin", "model": cfg.model.name, "status": gait.status,
+             "reason": f"Newton from [initial] found no gait ({gait.status}"
+                       + (f" in domain {gait.failure['domain']} at t = {gait.failure['time']:.3g} s)" if gait.failure
+                          else f", residual {gait.residual:.3g})"),
+             "failure": gait.failure, "hint": "give an [initial] near a gait (jaxwalk fixedpoint finds one)",
+             "wall_time_s": time.time() - t_start, "config": cfg.raw}
+        atomic(out / "summary.json", lambda f: f.write(json.dumps(s, indent=2).encode()))
+        return s
     z_star = np.asarray(gait.z)
+    rho = float(np.max(np.abs(np.linalg.eigvals(gait.jacobian))))
+    warnings = warnings_of(sp, rho, z_star, cfg.schema["section"], cfg.schema["angles"])
+    for w in warnings:
+        print(f"jaxwalk: warning: {w}", file=stream or sys.stderr)
     zs, group, group_names = states(sp, z_star)
     n_chunks = -(-len(zs) // sp.chunk)
-    store = Store(out / "chunks", digest(cfg, zs, z_star), "basin", {"n_chunks": n_chunks})
+    store = Store(out / "chunks", digest(cfg, zs, z_star), "basin", {"n_chunks": n_chunks, "config": config_hash})
     k, n_parts = part or (jax.process_index(), jax.process_count())
     todo = [i for i in _missing(store, n_chunks) if i % n_parts == k]
     n_mine, n_left = len(range(k, n_chunks, n_parts)), len(todo)
@@ -291,15 +358,19 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
                 yield i
 
     label = "basin" if n_parts == 1 else f"basin part {k}/{n_parts}"  # counts its own chunks
-    bar = Progress(n_mine, unit="chunk", label=label, done=n_mine - n_left,
-                   scale=sp.chunk, rate_unit="IC/s", stream=stream)
     t_run, first, ics = time.time(), None, 0
-    for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
-                           sp.chunk, sp.batch, devices=devices, which=which(), stop_near=sp.stop_near):
-        store.save(_chunk(i), {k: getattr(r, k) for k in ARRAYS})
-        first, ics = first or time.time() - t_run, ics + len(r.outcome)
-        bar.update(1)
-    bar.close()
+    if todo:
+        note(f"basin: {len(todo)} of {n_mine} chunks to run ({sp.chunk} states each; the first compiles)", stream)
+        bar = Progress(n_mine, unit="chunk", label=label, done=n_mine - n_left,
+                       scale=sp.chunk, rate_unit="IC/s", stream=stream)
+        for i, r in run_chunks(cfg.model, zs, cfg.params, cfg.solver, sp.steps, z_star, sp.tol,
+                               sp.chunk, sp.batch, devices=devices, which=which(), stop_near=sp.stop_near):
+            store.save(_chunk(i), {k: getattr(r, k) for k in ARRAYS})
+            first, ics = first or time.time() - t_run, ics + len(r.outcome)
+            bar.update(1)
+        bar.close()
+    else:
+        note(f"basin: all {n_mine} chunks of {label} are done; loading them", stream)
     run_s = time.time() - t_run
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
@@ -313,7 +384,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     res = Result(*(np.concatenate([getattr(r, k) for r in parts]) for k in ARRAYS))
     timing = {"wall_time_s": time.time() - t_start, "chunks_run": len(ran), "run_s": run_s,
               "first_chunk_s": first, "ics_per_s": ics / run_s if ran else None}
-    summary = summarize(cfg, sp, gait, zs, group, group_names, res, timing, len(devices))
+    summary = {**summarize(cfg, sp, gait, zs, group, group_names, res, timing, len(devices)), "warnings": warnings}
     arrays = {"states": zs, "outcome": res.outcome, "survived": res.survived,
               "failed_step": res.failed_step, "final_state": res.z, "group": group,
               "group_names": np.array(group_names), "outcome_names": np.array(OUTCOMES),
@@ -325,6 +396,8 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
 
 
 def _counts(outcome) -> dict:
+    from .batch import OUTCOMES
+
     c = np.bincount(np.asarray(outcome, int), minlength=len(OUTCOMES))
     return {n: int(k) for n, k in zip(OUTCOMES, c)}
 
@@ -339,10 +412,11 @@ def _share(outcome) -> dict:
 def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> dict:
     """``summary.json`` content: totals, per slice, per radius (Wilson 95 % CIs)."""
     names = list(cfg.model.section.coordinates)
-    ev = eigenvalues(gait.jacobian)
+    ev = np.linalg.eigvals(gait.jacobian)
+    ev = ev[np.argsort(-np.abs(ev))]
     fail = res.outcome >= 2
     s = {
-        **_share(res.outcome),
+        "command": "basin", "model": cfg.model.name, "status": "converged", **_share(res.outcome),
         "steps": sp.steps, "tol": sp.tol, "stop_near": sp.stop_near, "chunk": sp.chunk, "batch": sp.batch, "devices": n_devices,
         "coordinates": names,
         "fixed_point": {"state": [float(v) for v in gait.z], "residual": float(gait.residual),
@@ -368,6 +442,8 @@ def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> 
 
 def plots_of(cfg, sp, z_star, res, out: Path, plots) -> list[str]:
     """Slice maps and the survival curve; returns the file names."""
+    from .batch import OUTCOMES
+
     names, files = cfg.model.section.coordinates, []
     offset = 0
     for k, sl in enumerate(sp.slices):
@@ -378,7 +454,8 @@ def plots_of(cfg, sp, z_star, res, out: Path, plots) -> list[str]:
         f = f"slice_{k}_{names[sl.coords[0]]}_{names[sl.coords[1]]}.png"
         plots.basin_slice(xs, ys, res.outcome[sel].reshape(len(xs), len(ys)),
                           res.survived[sel].reshape(len(xs), len(ys)), OUTCOMES,
-                          [names[i] for i in sl.coords], z_star[list(sl.coords)], sp.steps, out / f,
+                          [f"{names[i]} [{'rad' if names[i] in cfg.schema['angles'] else 'rad/s'}]" for i in sl.coords],
+                          z_star[list(sl.coords)], sp.steps, out / f,
                           title=f"{cfg.model.name}: basin slice, {sp.steps} steps, tol {sp.tol:g}")
         files.append(f)
     if sp.survival is not None:

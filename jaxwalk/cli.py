@@ -1,46 +1,85 @@
 """``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | basin | search | params``: parse, call :mod:`jaxwalk.runs`, write.
 
-Errors in the input (config, --set) print one line and exit with status 2.
+A bad input (arguments, config, ``--set``, ``--out``) prints one line and exits 2,
+before JAX is imported or anything is written. A walker with no gait is an answer
+(exit 0, its status in ``summary.json``), not an error. Interrupted (Ctrl-C, SIGTERM):
+one line, exit 130 / 143; basin, search and optimize resume when rerun.
 """
 
 import argparse
 import json
 import os
+import signal
 import sys
+import time
 from pathlib import Path
 
-import jax.numpy as jnp
+from .config import SECTIONS, ConfigError, check_continuation, load
 
-from . import models, plots, runs
-from .config import ConfigError, load
-from .params import specs
+RESUMABLE = ("basin", "search", "optimize")
+MAX_STEPS = SECTIONS["simulate"]["steps"][2][1]
+STARTED = time.time()  # the command's start: reset by main()
+
+
+def _finished(summary: dict) -> dict:
+    """``summary`` with ``wall_time_s`` the whole command's so far (imports included)."""
+    return {**summary, "wall_time_s": time.time() - STARTED}
 
 
 def _write_json(path: Path, data: dict):
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    from .store import atomic
+
+    atomic(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
-def _out(args, command) -> Path:
+def out_dir(args, command) -> Path:
+    """The output folder of ``args.out`` (default ``out/<config>/<command>``), created;
+    ``ConfigError`` (``--out: ...``) if it cannot be. Called once the input is
+    checked and before any work, so it also turns the compilation cache on."""
     out = Path(args.out) if args.out else Path("out") / Path(args.config).stem / command
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r}: exists and is not a folder")
+    above = out
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise ConfigError(f"--out {str(out)!r}: {str(above)!r} is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".jaxwalk-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError(f"--out {str(out)!r}: cannot write there ({e.strerror or e})") from None
+    _compilation_cache()
     return out
 
 
+def _clear(out: Path, *names):
+    """Remove figures a previous run left in ``out`` that this run does not draw."""
+    for n in names:
+        (out / n).unlink(missing_ok=True)
+
+
+def _slope(cfg) -> float:
+    return float(cfg.raw["params"].get("slope", 0.0))
+
+
 def cmd_simulate(args) -> int:
+    if args.steps is not None and not 1 <= args.steps <= MAX_STEPS:
+        raise ConfigError(f"--steps: must be in [1, {MAX_STEPS}], got {args.steps}")
     cfg = load(args.config, tuple(args.set))
-    out = _out(args, "simulate")
+    out = out_dir(args, "simulate")
+    from . import plots, runs
+
     summary, infos = runs.simulate(cfg, args.steps)
-    _write_json(out / "summary.json", summary)
     extremes = []
     segs, offsets = runs.segments_of(cfg.model, cfg.params, cfg.solver, infos, extremes=extremes)
     for rec, ext in zip(summary["steps"], extremes):
         rec["outputs"] = ext
-    _write_json(out / "summary.json", summary)
-    slope = float(getattr(cfg.params, "slope", 0.0)) if cfg.model_name != "simplest" else 0.0
     plots.angles(cfg.model, segs, out / "angles.png")
-    plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=slope)
+    plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=_slope(cfg))
+    _write_json(out / "summary.json", _finished(summary))
     print(f"{cfg.model.name}: {summary['steps_completed']}/{summary['steps_requested']} steps, "
           f"status {summary['status']} -> {out}/summary.json")
     return 0
@@ -48,14 +87,21 @@ def cmd_simulate(args) -> int:
 
 def cmd_fixedpoint(args) -> int:
     cfg = load(args.config, tuple(args.set))
-    out = _out(args, "fixedpoint")
-    summary, gait, info = runs.fixedpoint(cfg)
-    _write_json(out / "summary.json", summary)
+    out = out_dir(args, "fixedpoint")
+    from . import plots, runs
+
+    summary, gait, info = runs.fixedpoint(cfg, config_path=args.config)
+    figures = ("angles.png", "stick.png", "eigenvalues.png")
+    if summary["status"] != "converged":
+        _clear(out, *figures)
+        _write_json(out / "summary.json", _finished(summary))
+        print(f"{cfg.model.name}: no gait: {runs.why(summary)}; {summary['hint']} -> {out}/summary.json")
+        return 0
     segs, offsets = runs.segments_of(cfg.model, cfg.params, cfg.solver, [info])
-    slope = float(getattr(cfg.params, "slope", 0.0)) if cfg.model_name != "simplest" else 0.0
     plots.angles(cfg.model, segs, out / "angles.png", title=f"{cfg.model.name}: one period of the gait")
-    plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=slope, frames_per_domain=6)
+    plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=_slope(cfg), frames_per_domain=6)
     plots.spectrum([complex(*e) for e in summary["eigenvalues"]], out / "eigenvalues.png")
+    _write_json(out / "summary.json", _finished(summary))
     mags = ", ".join(f"{m:.4g}" for m in summary["eigenvalue_magnitudes"])
     print(f"{cfg.model.name}: {summary['status']}, residual {summary['residual']:.2e}, "
           f"|eig| = [{mags}] -> {out}/summary.json")
@@ -64,13 +110,20 @@ def cmd_fixedpoint(args) -> int:
 
 def cmd_continue(args) -> int:
     cfg = load(args.config, tuple(args.set))
-    out = _out(args, "continue")
+    check_continuation(cfg, args.param, args.start, args.stop, args.points)
+    out = out_dir(args, "continue")
+    from . import plots, runs
+
     summary, branch = runs.continuation(
         cfg, args.param, args.start, args.stop, args.points,
         callback=lambda s: _write_json(out / "summary.json", s),
     )
-    _write_json(out / "summary.json", summary)
-    plots.bifurcation(branch, cfg.model.section.coordinates, out / "bifurcation.png")
+    if branch.values:
+        plots.bifurcation(branch, cfg.model.section.coordinates, out / "bifurcation.png",
+                          model=cfg.model, param_doc=cfg.schema["params"][args.param]["doc"])
+    else:
+        _clear(out, "bifurcation.png")
+    _write_json(out / "summary.json", _finished(summary))
     stable = sum(summary["stable"])
     print(f"{cfg.model.name}: {len(branch.values)} points in {args.param} "
           f"[{args.start} -> {args.stop}], {stable} stable, "
@@ -79,12 +132,15 @@ def cmd_continue(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduction import reproduce
-
+    for flag, v in (("--points", args.points), ("--steps", args.steps)):
+        if not 2 <= v <= 1000:
+            raise ConfigError(f"{flag}: must be in [2, 1000], got {v}")
     cfg = load(args.config, tuple(args.set))
     if cfg.model_name != "knees_feet":
         raise ConfigError(f"model: reproduce is for the paper's biped (knees_feet), got {cfg.model_name!r}")
-    out = Path(args.out) if args.out else Path("out") / Path(args.config).stem / "reproduce"
+    out = out_dir(args, "reproduce")
+    from .reproduction import reproduce
+
     s = reproduce(cfg, out, gamma_to=args.gamma_to, points=args.points, steps=args.steps)
     print(f"reproduce: walk {s['walk']['status']} after {s['walk']['steps_completed']} steps; "
           f"fixed point at gamma {cfg.params.gamma:.3g}: {s['fixed_point_at_gamma']['status']}; "
@@ -93,17 +149,25 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_optimize(args) -> int:
-    from . import optimize
-    from .params import replace
-
+    if not 0 <= args.verify_steps <= MAX_STEPS:
+        raise ConfigError(f"--verify-steps: must be in [0, {MAX_STEPS}], got {args.verify_steps}")
     cfg = load(args.config, tuple(args.set))
-    optimize.problem(cfg)  # config errors before any compiling
-    out = _out(args, "optimize")
-    s = optimize.run(cfg, out, log=print, verify_steps=args.verify_steps)
-    _write_json(out / "summary.json", s)
+    from .problem import problem
+
+    problem(cfg)  # config errors before JAX
+    out = out_dir(args, "optimize")
+    import jax.numpy as jnp
+
+    from . import optimize, plots, runs
+    from .params import replace
+    from .simulate import step_jit
+
+    s = optimize.run(cfg, out, verify_steps=args.verify_steps)
     if s["status"] == "invalid_start":
-        print(f"{cfg.model.name}: no valid gait to start from: {s['reason']} -> {out}/summary.json")
-        return 1
+        _clear(out, "optimized.toml", "history.png", "eigenvalues.png", "angles_start.png", "angles_final.png")
+        _write_json(out / "summary.json", _finished(s))
+        print(f"{cfg.model.name}: no gait to start from: {s['reason']} -> {out}/summary.json")
+        return 0
     (out / "optimized.toml").write_text(optimize.config_text(cfg, s))
     plots.history(s["history"], out / "history.png")
     fin, ini = s["final"], s["initial"]
@@ -114,9 +178,10 @@ def cmd_optimize(args) -> int:
                        out / "eigenvalues.png", title="step-map eigenvalues, start and final")
         for label, rec in (("start", ini), ("final", {**fin, "state": v["state"]})):
             p = replace(cfg.params, **rec["params"])
-            info = runs.step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
+            info = step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
             segs, _ = runs.segments_of(cfg.model, p, cfg.solver, [info])
             plots.angles(cfg.model, segs, out / f"angles_{label}.png", title=f"{label} gait: one period")
+    _write_json(out / "summary.json", _finished(s))
     print(f"{cfg.model.name}: {s['status']}; objective {ini['objective']:.5g} -> {fin['objective']:.5g}, "
           f"spectral radius {ini['spectral_radius']:.4f} -> {fin['spectral_radius']:.4f}; re-simulated: "
           f"{v.get('status')}, {v.get('walk', {}).get('steps_completed')} steps -> {out}/summary.json")
@@ -136,32 +201,36 @@ def _part(args):
 
 
 def cmd_basin(args) -> int:
-    from . import basin
-
     part = _part(args)
     cfg = load(args.config, tuple(args.set))
+    from . import basin
+
     basin.spec(cfg)  # config errors before any compiling
-    out = _out(args, "basin")
-    s = basin.run(cfg, out, max_chunks=args.max_chunks, part=part)
+    out = out_dir(args, "basin")
+    s = basin.run(cfg, out, max_chunks=args.max_chunks, part=part, started=STARTED)
     if s is None:
         print(f"basin: stopped with chunks left; run the same command again to resume -> {out}")
         return 0
+    if s["status"] != "converged":
+        print(f"{cfg.model.name}: no gait to map the basin of: {s['reason']} -> {out}/summary.json")
+        return 0
     radii = s.get("survival", {}).get("radii", [])
     curve = ", ".join(f"{r['radius']:g}: {r['fraction_converged']:.3f}" for r in radii)
-    print(f"{cfg.model.name}: {s['n']} states, {s['fraction_converged']:.3f} converged"
-          f"{f' (by radius: {curve})' if curve else ''} in {s['wall_time_s']:.0f} s -> {out}/summary.json")
+    groups = "; ".join(f"slice {i}: {sl['fraction_converged']:.3f}" for i, sl in enumerate(s["slices"]))
+    print(f"{cfg.model.name}: {s['n']} states in {s['wall_time_s']:.0f} s; converged: "
+          f"{groups}{'; ' if groups and curve else ''}{f'by radius {curve}' if curve else ''} -> {out}/summary.json")
     return 0
 
 
 def cmd_search(args) -> int:
-    from . import search
-
     part = _part(args)
     cfg = load(args.config, tuple(args.set))
+    from . import search
+
     base_dir = Path(args.config).parent
     search.spec(cfg, base_dir)  # config errors before any compiling
-    out = _out(args, "search")
-    s = search.run(cfg, out, base_dir, part=part, max_chunks=args.max_chunks)
+    out = out_dir(args, "search")
+    s = search.run(cfg, out, base_dir, part=part, max_chunks=args.max_chunks, started=STARTED)
     if s is None:
         print(f"search: stopped with chunks left; run the same command again to resume -> {out}")
         return 0
@@ -175,17 +244,31 @@ def cmd_search(args) -> int:
 
 
 def cmd_params(args) -> int:
+    from . import models
+
     try:
-        module = models.get(args.model)
+        spec = models.schema(args.model)["params"]
     except ValueError as e:
         raise ConfigError(f"model: {e}") from None
-    for n, s in specs(module.Params).items():
-        print(f"{n:14s} {s['default']:<14.6g} {s['doc']}")
+    print(f"{'name':14s} {'default':<12s} {'range':<24s} description")
+    for n, s in spec.items():
+        lo = "-inf" if s["lo"] is None else f"{s['lo']:g}"
+        hi = "inf" if s["hi"] is None else f"{s['hi']:g}"
+        rng = f"{'(' if s['open_lo'] else '['}{lo}, {hi}]"
+        print(f"{n:14s} {s['default']:<12.6g} {rng:<24s} {s['doc']}")
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit 2) like every other bad input."""
+
+    def error(self, message):
+        print(f"jaxwalk: error: {' '.join(message.split())} (see: {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="jaxwalk", description=__doc__)
+    ap = _Parser(prog="jaxwalk", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     for name, fn, helptext in (
         ("simulate", cmd_simulate, "walk some steps from the config's initial state"),
@@ -235,9 +318,11 @@ def parser() -> argparse.ArgumentParser:
         sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
         sp.add_argument("--part", metavar="K/P", help=f"run only the chunks i with i mod P = K ({part})")
         sp.set_defaults(fn=fn)
-    sp = sub.add_parser("params", help="list a model's parameters, defaults and bounds")
+    sp = sub.add_parser("params", help="list a model's parameters: default, allowed range, meaning and unit")
     sp.add_argument("model")
     sp.set_defaults(fn=cmd_params)
+    for sp in sub.choices.values():
+        sp.add_argument("--quiet", action="store_true", help="no progress on stderr (errors and warnings only)")
     return ap
 
 
@@ -254,16 +339,39 @@ def _compilation_cache():
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
+class Interrupted(BaseException):
+    """SIGTERM, raised where Python next runs (like Ctrl-C's KeyboardInterrupt)."""
+
+
+def _terminate(signum, frame):
+    raise Interrupted()
+
+
 def main(argv=None) -> int:
+    global STARTED
+    STARTED = time.time()
     args = parser().parse_args(argv)
-    _compilation_cache()
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        try:
+            signal.signal(signal.SIGTERM, _terminate)
+        except ValueError:  # not the main thread
+            pass
+    from . import progress
+
+    progress.QUIET = args.quiet
     try:
-        if getattr(args, "steps", None) is not None and args.steps < 1:
-            raise ConfigError(f"--steps: must be >= 1, got {args.steps}")
         return args.fn(args)
     except ConfigError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Interrupted) as e:
+        again = "; rerun the same command to resume" if args.command in RESUMABLE else ""
+        print(f"jaxwalk: interrupted{again}", file=sys.stderr)
+        return 130 if isinstance(e, KeyboardInterrupt) else 143
+    except OSError as e:
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"jaxwalk: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

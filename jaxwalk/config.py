@@ -16,30 +16,29 @@ A config names a zoo model and gives (all optional but ``model``)::
     [search]      # read by `jaxwalk search` (jaxwalk.search)
 
 ``--set key.sub=value`` overrides (``value`` is read as TOML, else as a string).
-Every problem raises :class:`ConfigError` naming the field.
+Every problem raises :class:`ConfigError` naming the field. :func:`check` needs no
+JAX (the model's :func:`jaxwalk.models.schema`); a :class:`Config` builds the
+model, its parameter pytree and the solver when they are first used.
 """
 
 import functools
-import inspect
 import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-import jax.numpy as jnp
-
 from . import models
-from .params import specs
-from .simulate import METHODS, Solver
 
 
 class ConfigError(ValueError):
     """A bad config: the message is one line that names the field."""
 
 
+# Integration methods (the keys of jaxwalk.simulate.METHODS; a test keeps them equal).
+METHOD_NAMES = ("tsit5", "dopri5", "dopri8", "kvaerno5")
 SECTIONS = {
     "solver": {
-        "method": ("choice", "tsit5", tuple(METHODS)),
+        "method": ("choice", "tsit5", METHOD_NAMES),
         "rtol": ("float", 1e-10, (0.0, 1e-2)),
         "atol": ("float", 1e-12, (0.0, 1e-2)),
         "event_tol": ("float", 1e-13, (0.0, 1e-4)),
@@ -53,9 +52,10 @@ SECTIONS = {
         "max_iter": ("int", 40, (1, 10_000)),
     },
 }
+MAX_RATE = 100.0  # |angular rate| bound of [initial] and [start], rad/s
 # Tables a command validates itself (jaxwalk.optimize, jaxwalk.basin, jaxwalk.search): kept as given.
 COMMAND_TABLES = ("optimize", "basin", "search")
-TOP = {"model", "description", "options", "params", "initial", "start", "base", *SECTIONS, *COMMAND_TABLES}
+TOP = {"model", "description", "options", "params", "initial", "start", *SECTIONS, *COMMAND_TABLES}
 
 
 @functools.cache
@@ -68,14 +68,27 @@ def _built(name: str, options: tuple):
 
 @dataclass(frozen=True)
 class Config:
-    model_name: str
-    params: object  # the model's Params pytree
-    initial: jnp.ndarray  # (s,) section state
-    solver: Solver
-    start: tuple | None  # (domain index, (2n,) state) to approach the section from
-    settings: dict  # {"simulate": {...}, "fixedpoint": {...}}
-    raw: dict  # the validated config, as plain data (written into summaries)
-    options: tuple = ()  # structural model options, ((name, value), ...)
+    """A validated config. ``raw`` is the checked config as plain data (written into
+    summaries, no JAX); the model, its parameters and the solver are built from it
+    on first use."""
+
+    raw: dict
+
+    @property
+    def model_name(self) -> str:
+        return self.raw["model"]
+
+    @property
+    def options(self) -> tuple:  # structural model options, ((name, value), ...)
+        return tuple(sorted(self.raw["options"].items()))
+
+    @property
+    def settings(self) -> dict:  # {"solver": {...}, "simulate": {...}, "fixedpoint": {...}}
+        return {s: self.raw[s] for s in SECTIONS}
+
+    @property
+    def schema(self) -> dict:
+        return models.schema(self.model_name)
 
     @property
     def module(self):
@@ -84,6 +97,31 @@ class Config:
     @property
     def model(self):
         return _built(self.model_name, self.options)
+
+    @functools.cached_property
+    def params(self):  # the model's Params pytree
+        return self.module.Params(**self.raw["params"])
+
+    @functools.cached_property
+    def initial(self):  # (s,) section state
+        import jax.numpy as jnp
+
+        return jnp.array([self.raw["initial"][n] for n in self.schema["section"]])
+
+    @functools.cached_property
+    def solver(self):
+        from .simulate import Solver
+
+        return Solver(**self.raw["solver"])
+
+    @functools.cached_property
+    def start(self):  # (domain index, (2n,) state) to approach the section from, or None
+        import jax.numpy as jnp
+
+        s = self.raw.get("start")
+        if s is None:
+            return None
+        return [d for d, _ in self.schema["domains"]].index(s["domain"]), jnp.array(s["state"])
 
 
 def _number(where: str, v, kind: str):
@@ -118,8 +156,28 @@ def in_bounds(where: str, v: float, s: dict) -> float:
     return v
 
 
-def _params(module, table: dict):
-    spec = specs(module.Params)
+def number(where, v, kind="float", lo=None, hi=None, open_lo=True):
+    """``v`` if it is a finite number (``kind="int"``: an integer) in the range ``(lo, hi]``
+    (``[lo, hi]`` if not ``open_lo``; ``None``: unbounded)."""
+    ok = (isinstance(v, int) if kind == "int" else isinstance(v, (int, float))) and not isinstance(v, bool)
+    if not ok or not math.isfinite(v):
+        raise ConfigError(f"{where}: expected {'an integer' if kind == 'int' else 'a finite number'}, got {v!r}")
+    if lo is not None and (v <= lo if open_lo else v < lo) or hi is not None and v > hi:
+        lo_s = "-inf" if lo is None else lo
+        raise ConfigError(f"{where}: must be in {'(' if open_lo else '['}{lo_s}, {hi if hi is not None else 'inf'}], got {v}")
+    return v
+
+
+def keys_of(where, table, allowed):
+    """``ConfigError`` unless ``table`` is a table whose keys are all ``allowed``."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {table!r}")
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise ConfigError(f"{where}.{extra[0]}: unknown key (allowed: {', '.join(allowed)})")
+
+
+def _params(spec: dict, table: dict) -> dict:
     _unknown("params.", table, spec)
     values = {}
     for name, s in spec.items():
@@ -146,37 +204,47 @@ def _section(name: str, table: dict) -> dict:
     return out
 
 
-def _options(module, table: dict) -> tuple:
+def _options(allowed, table: dict) -> dict:
     """Structural switches of the model (keyword arguments of its ``build``), e.g.
     ``[options] ground_checks = true`` for the biped."""
-    if not table:
-        return ()
-    allowed = inspect.signature(module.build).parameters if hasattr(module, "build") else {}
     _unknown("options.", table, allowed)
     for k, v in table.items():
         if not isinstance(v, bool):
             raise ConfigError(f"options.{k}: expected true or false, got {v!r}")
-    return tuple(sorted(table.items()))
+    return dict(sorted(table.items()))
 
 
-def _start(model, raw: dict):
+def _coordinate(where: str, v, angle: bool) -> float:
+    """A state entry: an angle in (-pi, pi] or a rate within +-MAX_RATE rad/s."""
+    v = float(_number(where, v, "float"))
+    if angle and not -math.pi < v <= math.pi:
+        raise ConfigError(f"{where}: an angle must lie in (-pi, pi], got {v} rad")
+    if not angle and abs(v) > MAX_RATE:
+        raise ConfigError(f"{where}: an angular rate must lie within +-{MAX_RATE:g} rad/s, got {v}")
+    return v
+
+
+def _start(schema: dict, raw: dict):
     if "start" not in raw:
         return None
     table = _table("start", raw["start"])
     _unknown("start.", table, ("domain", "state"))
-    names = model.domain_names
-    if table.get("domain") not in names:
-        raise ConfigError(f"start.domain: must be one of {', '.join(names)}, got {table.get('domain')!r}")
-    i = names.index(table["domain"])
-    n = len(model.domains[i].coordinates)
+    domains = dict(schema["domains"])
+    if table.get("domain") not in domains:
+        raise ConfigError(f"start.domain: must be one of {', '.join(domains)}, got {table.get('domain')!r}")
+    coords = domains[table["domain"]]
+    n = len(coords)
     state = table.get("state")
     if not isinstance(state, list) or len(state) != 2 * n:
-        raise ConfigError(f"start.state: expected a list of {2 * n} numbers (q then qd of {', '.join(model.domains[i].coordinates)})")
-    return i, jnp.array([float(_number(f"start.state[{k}]", v, "float")) for k, v in enumerate(state)])
+        raise ConfigError(f"start.state: expected a list of {2 * n} numbers (q then qd of {', '.join(coords)})")
+    return {"domain": table["domain"],
+            "state": [_coordinate(f"start.state[{k}]", v, k < n) for k, v in enumerate(state)]}
 
 
-def from_dict(raw: dict) -> Config:
-    """Validate a config given as a dict (as read from TOML)."""
+def check(raw: dict) -> dict:
+    """A config given as a dict (as read from TOML), checked against its model's
+    :func:`jaxwalk.models.schema` without importing JAX: the clean config as plain
+    data (defaults filled in). Raises :class:`ConfigError`."""
     _table("config", raw)
     _unknown("", raw, TOP)
     if "model" not in raw:
@@ -184,39 +252,51 @@ def from_dict(raw: dict) -> Config:
     if not isinstance(raw["model"], str):
         raise ConfigError(f"model: expected a string, got {raw['model']!r}")
     try:
-        module = models.get(raw["model"])
+        schema = models.schema(raw["model"])
     except ValueError as e:
         raise ConfigError(f"model: {e}") from None
-    params = _params(module, _table("params", raw.get("params", {})))
-    options = _options(module, _table("options", raw.get("options", {})))
-    names = module.MODEL.section.coordinates
+    params = _params(schema["params"], _table("params", raw.get("params", {})))
+    options = _options(schema["options"], _table("options", raw.get("options", {})))
+    names = schema["section"]
     init = _table("initial", raw.get("initial", {}))
     if init:
         _unknown("initial.", init, names)
         missing = [n for n in names if n not in init]
         if missing:
             raise ConfigError(f"initial.{missing[0]}: missing (the section needs {', '.join(names)})")
-    init = {n: float(_number(f"initial.{n}", init.get(n, module.GUESS[n]), "float")) for n in names}
-    start = _start(module.MODEL, raw)
+    init = {n: _coordinate(f"initial.{n}", init.get(n, schema["guess"][n]), n in schema["angles"]) for n in names}
+    start = _start(schema, raw)
     settings = {s: _section(s, _table(s, raw.get(s, {}))) for s in SECTIONS}
     if "description" in raw and not isinstance(raw["description"], str):
         raise ConfigError("description: expected a string")
-    clean = {"model": raw["model"], "options": dict(options), "params": params, "initial": init, **settings}
+    clean = {"model": raw["model"], "options": options, "params": params, "initial": init, **settings}
     for t in COMMAND_TABLES:
         if t in raw:
             clean[t] = _table(t, raw[t])
     if start is not None:
-        clean["start"] = {"domain": module.MODEL.domains[start[0]].name, "state": [float(v) for v in start[1]]}
-    return Config(
-        model_name=raw["model"],
-        params=module.Params(**params),
-        initial=jnp.array([init[n] for n in names]),
-        solver=Solver(**settings["solver"]),
-        start=start,
-        settings=settings,
-        raw=clean,
-        options=options,
-    )
+        clean["start"] = start
+    return clean
+
+
+def from_dict(raw: dict) -> Config:
+    """Validate a config given as a dict (as read from TOML)."""
+    return Config(check(raw))
+
+
+def check_continuation(cfg: Config, name: str, start: float, stop: float, points: int):
+    """``ConfigError`` unless ``--param name --from start --to stop --points points`` make sense."""
+    spec = cfg.schema["params"]
+    if name not in spec:
+        raise ConfigError(f"--param {name}: not a parameter of {cfg.model_name} (one of {', '.join(spec)})")
+    for label, v in (("--from", start), ("--to", stop)):
+        s = spec[name]
+        if not math.isfinite(v) or (s["lo"] is not None and v < s["lo"]) or (s["hi"] is not None and v > s["hi"]):
+            raise ConfigError(f"{label} {v}: outside the range of params.{name} ({s['lo']}, {s['hi']}]")
+    if start == stop:
+        raise ConfigError("--from and --to must differ")
+    if not 2 <= points <= 10_000:
+        raise ConfigError(f"--points: must be in [2, 10000], got {points}")
+
 
 
 def apply_set(raw: dict, assignment: str) -> dict:
@@ -244,10 +324,12 @@ def apply_set(raw: dict, assignment: str) -> dict:
 
 
 def _read(path: Path) -> dict:
+    if path.is_dir():
+        raise ConfigError(f"config {str(path)!r}: is a folder, not a TOML config")
     if not path.is_file():
         raise ConfigError(f"config {str(path)!r}: no such file")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is no error
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config {str(path)!r}: not valid TOML ({e})") from None
     except UnicodeDecodeError:
@@ -262,10 +344,10 @@ def _merged(base: dict, top: dict) -> dict:
     return out
 
 
-def _with_base(path: Path, seen: tuple = ()) -> dict:
-    """The config at ``path`` on top of its ``base = "other.toml"`` (a path relative
-    to it; bases may have bases)."""
-    raw = _read(path)
+def _with_base(path: Path, seen: tuple = (), raw: dict | None = None) -> dict:
+    """The config at ``path`` (or ``raw``, read from there) on top of its
+    ``base = "other.toml"`` (a path relative to it; bases may have bases)."""
+    raw = dict(_read(path) if raw is None else raw)
     if "base" not in raw:
         return raw
     base = raw.pop("base")
@@ -279,11 +361,23 @@ def _with_base(path: Path, seen: tuple = ()) -> dict:
     return _merged(_with_base(target, seen + (path.resolve(),)), raw)
 
 
-def load(path, sets: tuple[str, ...] = ()) -> Config:
-    """Read, override and validate a TOML config. A top-level ``base = "other.toml"``
-    (relative to the config) is read first; the config's own keys override it, key
-    by key inside tables; then ``sets`` apply."""
-    raw = _with_base(Path(path))
+def read(path, sets: tuple[str, ...] = ()) -> dict:
+    """Read and override a TOML config, as checked plain data (:func:`check`; no
+    JAX). A top-level ``base = "other.toml"`` (relative to the config) is read
+    first; the config's own keys override it, key by key inside tables; then
+    ``sets`` apply (``--set base=...`` replaces the file's base before it is read)."""
+    path = Path(path)
+    raw = _read(path)
     for s in sets:
-        raw = apply_set(raw, s)
-    return from_dict(raw)
+        if s.partition("=")[0].strip() == "base":
+            raw = apply_set(raw, s)
+    raw = _with_base(path, raw=raw)
+    for s in sets:
+        if s.partition("=")[0].strip() != "base":
+            raw = apply_set(raw, s)
+    return check(raw)
+
+
+def load(path, sets: tuple[str, ...] = ()) -> Config:
+    """:func:`read`, as a :class:`Config`."""
+    return Config(read(path, sets))

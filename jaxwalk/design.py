@@ -14,7 +14,6 @@ mode; the fixed point by the implicit function theorem) in one compiled call.
 """
 
 import math
-from dataclasses import dataclass
 
 import equinox as eqx
 import jax
@@ -23,151 +22,31 @@ import optax
 
 from .analysis.fixedpoint import linearise
 from .analysis.sensitivity import QUANTITIES, fixed_point, quantities
-from .config import ConfigError
-from .params import replace, specs
+from .params import replace
+from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
 from .simulate import step
 from .status import OK
 
-KINDS = ("value", "target", "below", "above")
-SCHEDULES = ("constant", "cosine", "exponential")
+def to_u(prob: Problem, p) -> jnp.ndarray:
+    """Box coordinates of ``p``'s tuned values (0 for a frozen ``[v, v]``)."""
+    lo, hi = jnp.array(prob.lo), jnp.array(prob.hi)
+    x = jnp.stack([getattr(p, k) for k in prob.names])
+    return jnp.where(hi > lo, (x - lo) / jnp.where(hi > lo, hi - lo, 1.0), 0.0)
 
 
-@dataclass(frozen=True)
-class Term:
-    quantity: str
-    weight: float
-    kind: str
-    target: float
+def params_at(prob: Problem, p0, u):
+    """``p0`` with the tuned parameters at box coordinates ``u``."""
+    return _at(p0, prob.names, jnp.array(prob.lo), jnp.array(prob.hi), u)
 
 
-@dataclass(frozen=True)
-class Problem:
-    names: tuple[str, ...]  # tuned parameters
-    lo: tuple[float, ...]
-    hi: tuple[float, ...]
-    terms: tuple[Term, ...]
-    require: tuple[tuple[str, float, float], ...]  # hard bounds on trial gaits
-    optimizer: str
-    learning_rate: float
-    schedule: str
-    iterations: int
-    max_halvings: int
-    accept_tol: float  # residual a trial fixed point must reach
-    samples: int  # points per domain for sampled quantities
-    spectral_derivative: str = "exact"  # or "central" (see evaluate)
-    until: tuple[tuple[str, float, float], ...] = ()  # stop once an accepted gait meets these
-
-    def to_u(self, p) -> jnp.ndarray:
-        """Box coordinates of ``p``'s tuned values (0 for a frozen ``[v, v]``)."""
-        lo, hi = jnp.array(self.lo), jnp.array(self.hi)
-        x = jnp.stack([getattr(p, k) for k in self.names])
-        return jnp.where(hi > lo, (x - lo) / jnp.where(hi > lo, hi - lo, 1.0), 0.0)
-
-    def params(self, p0, u):
-        return _at(p0, self.names, jnp.array(self.lo), jnp.array(self.hi), u)
-
-    def optimiser(self) -> optax.GradientTransformation:
-        lr, n = self.learning_rate, self.iterations
-        sched = {
-            "constant": optax.constant_schedule(lr),
-            "cosine": optax.cosine_decay_schedule(lr, max(n, 1)),
-            "exponential": optax.exponential_decay(lr, max(n, 1), 0.1),
-        }[self.schedule]
-        return getattr(optax, self.optimizer)(learning_rate=sched)
-
-
-def _float(where, v, lo=-math.inf, hi=math.inf):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-        raise ConfigError(f"{where}: expected a finite number in [{lo}, {hi}], got {v!r}")
-    return float(v)
-
-
-def _choice(where, v, options):
-    if v not in options:
-        raise ConfigError(f"{where}: one of {', '.join(options)}, got {v!r}")
-    return v
-
-
-def problem(cfg) -> Problem:
-    """Validate ``cfg.raw["optimize"]`` against the model (one-line errors)."""
-    raw = cfg.raw.get("optimize")
-    if not isinstance(raw, dict):
-        raise ConfigError("optimize: the config has no [optimize] table")
-    allowed = {"tune", "objective", "require", "optimizer", "learning_rate", "schedule",
-               "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until"}
-    for k in raw:
-        if k not in allowed:
-            raise ConfigError(f"optimize.{k}: unknown key (allowed: {', '.join(sorted(allowed))})")
-    model, sp = cfg.model, specs(cfg.module.Params)
-    known = {**QUANTITIES(model), **{k: "the parameter itself" for k in raw.get("tune", {}) or {}}}
-    tune = raw.get("tune")
-    if not isinstance(tune, dict) or not tune:
-        raise ConfigError("optimize.tune: expected a table {param = [lo, hi], ...} with at least one entry")
-    lo, hi = [], []
-    for k, b in tune.items():
-        if k not in sp or k in ("lambda_zeroing", "fall_height"):
-            raise ConfigError(f"optimize.tune.{k}: not a tunable parameter of {cfg.model_name}")
-        if not isinstance(b, list) or len(b) != 2:
-            raise ConfigError(f"optimize.tune.{k}: expected [lo, hi]")
-        a, c = (_float(f"optimize.tune.{k}", v) for v in b)
-        s = sp[k]
-        if not a <= c or (s["lo"] is not None and a < s["lo"]) or (s["hi"] is not None and c > s["hi"]):
-            raise ConfigError(f"optimize.tune.{k}: need lo <= hi (lo = hi: frozen) inside the parameter's own bounds "
-                              f"[{s['lo']}, {s['hi']}], got [{a}, {c}]")
-        if not a <= float(getattr(cfg.params, k)) <= c:
-            raise ConfigError(f"optimize.tune.{k}: the start value {float(getattr(cfg.params, k))} is outside [{a}, {c}]")
-        lo.append(a)
-        hi.append(c)
-    objective = raw.get("objective")
-    if not isinstance(objective, list) or not objective:
-        raise ConfigError("optimize.objective: expected a list of [[optimize.objective]] tables")
-    terms = []
-    for i, t in enumerate(objective):
-        w = f"optimize.objective[{i}]"
-        if not isinstance(t, dict) or t.get("quantity") not in known:
-            raise ConfigError(f"{w}.quantity: one of {', '.join(known)}, got {t.get('quantity') if isinstance(t, dict) else t!r}")
-        extra = set(t) - {"quantity", "weight", "kind", "target"}
-        if extra:
-            raise ConfigError(f"{w}.{sorted(extra)[0]}: unknown key")
-        kind = t.get("kind", "value")
-        if kind not in KINDS:
-            raise ConfigError(f"{w}.kind: one of {', '.join(KINDS)}, got {kind!r}")
-        if kind != "value" and "target" not in t:
-            raise ConfigError(f"{w}.target: needed for kind {kind!r}")
-        terms.append(Term(t["quantity"], _float(f"{w}.weight", t.get("weight", 1.0)), kind,
-                          _float(f"{w}.target", t.get("target", 0.0))))
-    def _bounds(key):
-        req = raw.get(key, {})
-        if not isinstance(req, dict):
-            raise ConfigError(f"optimize.{key}: expected a table {{quantity = [lo, hi]}}")
-        out = []
-        for k, b in req.items():
-            if k not in known or not isinstance(b, list) or len(b) != 2:
-                raise ConfigError(f"optimize.{key}.{k}: expected a gait quantity = [lo, hi]")
-            out.append((k, _float(f"optimize.{key}.{k}", b[0]), _float(f"optimize.{key}.{k}", b[1])))
-        return tuple(out)
-
-    opt = raw.get("optimizer", "adam")
-    if not isinstance(opt, str) or not callable(getattr(optax, opt, None)):
-        raise ConfigError(f"optimize.optimizer: not an optax optimiser: {opt!r}")
-    sched = raw.get("schedule", "constant")
-    if sched not in SCHEDULES:
-        raise ConfigError(f"optimize.schedule: one of {', '.join(SCHEDULES)}, got {sched!r}")
-
-    def _int(k, d, lo, hi):
-        v = raw.get(k, d)
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise ConfigError(f"optimize.{k}: expected an integer in [{lo}, {hi}], got {v!r}")
-        return v
-
-    return Problem(
-        tuple(tune), tuple(lo), tuple(hi), tuple(terms), _bounds("require"), opt,
-        _float("optimize.learning_rate", raw.get("learning_rate", 0.02), 0.0, 10.0), sched,
-        _int("iterations", 50, 0, 100_000), _int("max_halvings", 5, 0, 30),
-        _float("optimize.accept_tol", raw.get("accept_tol", 1e-9), 0.0, 1.0), _int("samples", 41, 3, 10_000),
-        _choice("optimize.spectral_derivative", raw.get("spectral_derivative", "exact"), ("exact", "central")),
-        _bounds("until"),
-    )
+def optimiser(prob: Problem) -> optax.GradientTransformation:
+    lr, n = prob.learning_rate, prob.iterations
+    sched = {
+        "constant": optax.constant_schedule(lr),
+        "cosine": optax.cosine_decay_schedule(lr, max(n, 1)),
+        "exponential": optax.exponential_decay(lr, max(n, 1), 0.1),
+    }[prob.schedule]
+    return getattr(optax, prob.optimizer)(learning_rate=sched)
 
 
 def objective(prob: Problem, q: dict) -> tuple[jnp.ndarray, dict]:
@@ -234,8 +113,8 @@ def _central_spectral(model, prob, p0, u, ev, solver, h=1e-4):
     forward-mode Jacobian along the IFT tangent: ``rho(J(z* +- h dz*/du_j, u +- h
     e_j))``. The path ``z* + h dz*`` is off the fixed points by ``O(h^2)``, the
     same for ``+h`` and ``-h``, so the difference is still ``O(h^2)`` accurate."""
-    rho = lambda z, u_: jnp.max(jnp.abs(jnp.linalg.eigvals(linearise(model, z, prob.params(p0, u_), solver)[0])))
-    J = linearise(model, ev.z, prob.params(p0, u), solver)[0]
+    rho = lambda z, u_: jnp.max(jnp.abs(jnp.linalg.eigvals(linearise(model, z, params_at(prob, p0, u_), solver)[0])))
+    J = linearise(model, ev.z, params_at(prob, p0, u), solver)[0]
     eig = jnp.linalg.eigvals(J)
     d = []
     for j in range(u.shape[0]):

@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -24,14 +25,14 @@ import numpy as np
 import optax
 
 from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
-from .design import evaluate, problem, valid
-from .progress import Progress
+from .design import evaluate, optimiser, params_at, problem, to_u, valid
+from .progress import Progress, note
 from .simulate import walk
-from .status import name
+from .status import OK, name
 
 
 def _record(prob, p0, u, ev, it, accepted, halvings, why=None) -> dict:
-    p = prob.params(p0, u)
+    p = params_at(prob, p0, u)
     ev_mag = np.sort(np.abs(np.asarray(ev.eigenvalues)))[::-1]
     return {
         "iteration": it,
@@ -79,26 +80,39 @@ def _hash(cfg) -> str:
     return hashlib.sha256(json.dumps(cfg.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
+def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
     """Optimise; write ``history.jsonl``, ``checkpoint.eqx``, ``summary.json``.
     Returns the summary (``initial``, ``final``, ``last``, ``history``, ...)."""
     prob = problem(cfg)
     model, p0, solver = cfg.model, cfg.params, cfg.solver
     tol = cfg.settings["fixedpoint"]["tol"]
-    opt = prob.optimiser()
+    opt = optimiser(prob)
     out.mkdir(parents=True, exist_ok=True)
     hist_path, ck_path, meta_path = out / "history.jsonl", out / "checkpoint.eqx", out / "run.json"
     key = _hash(cfg)
     t_start = time.time()
+    try:
+        other = json.loads(meta_path.read_text()).get("config")
+    except (OSError, ValueError):
+        other = None
+    if other not in (None, key):  # before any work
+        print(f"jaxwalk: warning: optimize: {out} holds a run of another config (hash {str(other)[:12]} != "
+              f"{key[:12]}); it is replaced (use another --out to keep it)", file=sys.stderr)
 
-    u = prob.to_u(p0)
+    u = to_u(prob, p0)
     log(f"optimize: compiling and evaluating the start ({len(prob.names)} parameters) ...")
     ev = evaluate(model, prob, p0, u, cfg.initial, solver, tol)
     why = valid(prob, ev)
     if why is not None:
-        summary = {"command": "optimize", "status": "invalid_start", "reason": why,
-                   "initial": _record(prob, p0, u, ev, 0, False, 0, why), "history": []}
-        return summary
+        initial = _record(prob, p0, u, ev, 0, False, 0, why)
+        r = initial["residual"]
+        if int(ev.status) != OK or r is None or r > prob.accept_tol:
+            # no gait: what was evaluated at the guess is not a gait's (never reported as one)
+            initial.update(objective=None, terms=None, quantities=None, spectral_radius=None,
+                           eigenvalue_magnitudes=None, eigenvalues=None, state=None)
+        return {"command": "optimize", "status": "invalid_start", "reason": why, "initial": initial,
+                "history": [], "config": cfg.raw,
+                "hint": "start from a gait: an [initial] on which `jaxwalk fixedpoint` converges"}
     initial = _record(prob, p0, u, ev, 0, True, 0)
     state = opt.init(u)
     history, it = [], 0
@@ -157,7 +171,7 @@ def run(cfg, out: Path, log=print, verify_steps: int = 50) -> dict:
     bar.close()
     accepted = [h for h in history if h["accepted"]]
     best = accepted[-1] if status == "reached" else min(accepted, key=lambda h: h["objective"])
-    p_best = prob.params(p0, jnp.array(best["u"]))
+    p_best = params_at(prob, p0, jnp.array(best["u"]))
     log(f"optimize: best objective {best['objective']:.6g} at iteration {best['iteration']}; re-simulating it from scratch ...")
     check = verify(cfg, p_best, jnp.array(best["state"]), verify_steps) if verify_steps else None
     return {

@@ -5,6 +5,8 @@ with absolute times; ``offsets[step]`` is the world position of that step's stan
 contact.
 """
 
+import re
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -12,25 +14,44 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def unit_of(model, name: str) -> str:
+    """``rad`` for a configuration angle of ``model`` (any domain's), else ``rad/s``."""
+    return "rad" if any(name in d.coordinates for d in model.domains) else "rad/s"
+
+
+def _param_label(name: str, doc: str | None) -> str:
+    """``name [unit]`` from a parameter's doc string (its last ``[...]``)."""
+    units = re.findall(r"\[([^\]]+)\]", doc or "")
+    return f"{name} [{units[-1]}]" if units else f"{name} [-]"
+
+
+def _domain_legend(ax, model, used, **kw):
+    from matplotlib.lines import Line2D
+
+    ax.legend(handles=[Line2D([], [], color=f"C{i % 10}", lw=2, label=model.domains[i].name) for i in sorted(used)],
+              title="domain", fontsize=8, title_fontsize=8, **kw)
+
+
 def angles(model, segments, path, title=""):
-    """Angles (top) and angular velocities (bottom) against time, by coordinate
-    name; domain changes as dotted lines."""
+    """Angles (top, rad) and angular rates (bottom, rad/s) against time (s), by
+    coordinate name; domain changes as dotted lines."""
     fig, (ax, axd) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     colours = {}
     for _, i, ts, xs in segments:
         names = model.domains[i].coordinates
         n = len(names)
         for j, name in enumerate(names):
+            new = name not in colours
             c = colours.setdefault(name, f"C{len(colours) % 10}")
-            label = name if name not in ax.get_legend_handles_labels()[1] else None
-            ax.plot(ts, xs[:, j], color=c, label=label)
-            axd.plot(ts, xs[:, n + j], color=c)
+            ax.plot(ts, xs[:, j], color=c, label=name if new else None)
+            axd.plot(ts, xs[:, n + j], color=c, label=f"d{name}/dt" if new else None)
         for a in (ax, axd):
             a.axvline(ts[0], color="0.7", lw=0.6, ls=":")
     ax.set_ylabel("angle [rad]")
-    axd.set_ylabel("rate [rad/time]")
-    axd.set_xlabel("time")
-    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    axd.set_ylabel("angular rate [rad/s]")
+    axd.set_xlabel("time t [s] (dotted: domain changes)")
+    for a in (ax, axd):
+        a.legend(loc="upper right", fontsize=8, ncol=2)
     ax.set_title(title or f"{model.name}: angles")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -38,21 +59,31 @@ def angles(model, segments, path, title=""):
 
 
 def strip(model, p, segments, offsets, path, slope=0.0, frames_per_domain=3, title=""):
-    """Stick figures along the walk, drawn at the world position of each step."""
-    fig, ax = plt.subplots(figsize=(11, 3.2))
-    xs_all = []
+    """Stick figures along the walk at the world position of each step, in metres
+    at equal aspect; colour = domain, later frames darker (time order)."""
+    frames, used = [], set()
     for k, i, ts, xs in segments:
-        picks = np.linspace(0, len(ts) - 1, frames_per_domain).astype(int)
-        for j in picks:
-            pts = np.asarray(model.skeleton(i, xs[j], p)) + offsets[k]
-            ax.plot(pts[:, 0], pts[:, 1], "-o", ms=2, lw=1.2, color=f"C{i % 10}", alpha=0.8)
-            xs_all.extend(pts[:, 0])
-    lo, hi = (min(xs_all) - 0.3, max(xs_all) + 0.3) if xs_all else (-1, 1)
+        for j in np.linspace(0, len(ts) - 1, frames_per_domain).astype(int):
+            frames.append((np.asarray(model.skeleton(i, xs[j], p)) + offsets[k], i))
+            used.add(i)
+    allp = np.concatenate([f[0] for f in frames]) if frames else np.array([[-1.0, 0.0], [1.0, 1.0]])
+    lo, hi = allp[:, 0].min() - 0.2, allp[:, 0].max() + 0.2
+    ylo, yhi = min(allp[:, 1].min(), -np.tan(slope) * hi) - 0.1, allp[:, 1].max() + 0.1
+    width = float(np.clip(3.0 * (hi - lo) / max(yhi - ylo, 1e-9), 4.0, 14.0))
+    fig, ax = plt.subplots(figsize=(width, 3.6))
+    for n, (pts, i) in enumerate(frames):
+        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=2, lw=1.2, color=f"C{i % 10}",
+                alpha=0.25 + 0.75 * (n + 1) / len(frames))
     gx = np.array([lo, hi])
     ax.plot(gx, -np.tan(slope) * gx, color="k", lw=1)
     ax.set_aspect("equal")
     ax.set_xlim(lo, hi)
-    ax.set_title(title or f"{model.name}: stick figures (colour = domain)")
+    ax.set_ylim(ylo, yhi)
+    ax.set_xlabel("x [m] (walking towards +x)")
+    ax.set_ylabel("height y [m]")
+    if used:
+        _domain_legend(ax, model, used, loc="upper left")
+    ax.set_title(title or f"{model.name}: stick figures (fainter = earlier)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -71,8 +102,8 @@ def spectrum(eigs, path, title=""):
     if len(sets) > 1:
         ax.legend(fontsize=8)
     ax.set_aspect("equal")
-    ax.set_xlabel("Re")
-    ax.set_ylabel("Im")
+    ax.set_xlabel("Re(eigenvalue) [-]")
+    ax.set_ylabel("Im(eigenvalue) [-]")
     ax.set_title(title or "step-map eigenvalues")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -101,26 +132,39 @@ def history(history: list, path, title="optimisation history"):
     plt.close(fig)
 
 
-def bifurcation(branch, coordinate_names, path, title=""):
-    """Fixed-point coordinates (top) and spectral radius (bottom) along a branch;
-    bifurcations as vertical bands."""
+def bifurcation(branch, coordinate_names, path, title="", model=None, param_doc=None):
+    """Along a branch: the fixed point's angles (rad), its rates (rad/s) and the
+    spectral radius, stable points filled and unstable ones open; bifurcations as
+    vertical bands. ``model`` tells angles from rates (default: names with ``d``
+    after the first letters are rates); ``param_doc`` gives the parameter's unit."""
     v = np.asarray(branch.values)
-    fig, (ax, axr) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, (ax, axv, axr) = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     if len(v):
         zs = np.stack(branch.states)
-        for j, n in enumerate(coordinate_names[: min(4, zs.shape[1])]):
-            ax.plot(v, zs[:, j], ".-", label=n)
-        rho = [np.max(np.abs(e)) for e in branch.eigenvalues]
-        axr.plot(v, rho, "k.-")
+        rho = np.array([np.max(np.abs(e)) for e in branch.eigenvalues])
+        st = rho < 1
+        for j, n in enumerate(coordinate_names[: zs.shape[1]]):
+            angle = unit_of(model, n) == "rad" if model is not None else "d" not in n.split("_")[0][1:]
+            a = ax if angle else axv
+            (line,) = a.plot(v, zs[:, j], "-", lw=0.8, label=n)
+            a.plot(v[st], zs[st, j], "o", ms=4, color=line.get_color())
+            a.plot(v[~st], zs[~st, j], "o", ms=4, mfc="none", color=line.get_color())
+        axr.plot(v, rho, "k-", lw=0.8)
+        axr.plot(v[st], rho[st], "ko", ms=4, label="stable")
+        axr.plot(v[~st], rho[~st], "ko", ms=4, mfc="none", label="unstable")
         axr.axhline(1.0, color="C3", lw=0.8, ls="--")
+        axr.legend(fontsize=8)
     for b in branch.bifurcations:
-        for a in (ax, axr):
+        for a in (ax, axv, axr):
             a.axvspan(*sorted(b["between"]), color="C1", alpha=0.3)
         axr.annotate(b["type"], (np.mean(b["between"]), 1.0), fontsize=8, rotation=90, va="bottom")
-    ax.set_ylabel("fixed point")
-    ax.legend(fontsize=8)
-    axr.set_ylabel("spectral radius")
-    axr.set_xlabel(branch.param)
+    ax.set_ylabel("fixed point: angles [rad]")
+    axv.set_ylabel("fixed point: rates [rad/s]")
+    for a in (ax, axv):
+        if a.get_legend_handles_labels()[1]:
+            a.legend(fontsize=8, ncol=2)
+    axr.set_ylabel("spectral radius [-]")
+    axr.set_xlabel(_param_label(branch.param, param_doc) + " (filled: stable, open: unstable)")
     ax.set_title(title or f"continuation in {branch.param}: {branch.end}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -284,8 +328,8 @@ def survival_curve(radii, counts, outcome_names, path, title=""):
     ax.fill_between(radii, ci[:, 0], ci[:, 1], color="C2", alpha=0.3, label="Wilson 95 % CI")
     ax.plot(radii, frac, "o-", color="C2", label="converged")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_xlabel("perturbation radius (scaled units)")
-    ax.set_ylabel("fraction converged")
+    ax.set_xlabel("perturbation radius r [-] (z = z* + r scale u; scale in rad, rad/s)")
+    ax.set_ylabel("fraction converged [-]")
     ax.legend(fontsize=8)
     bottom = np.zeros(len(radii))
     for c, name in enumerate(outcome_names):
@@ -295,8 +339,8 @@ def survival_curve(radii, counts, outcome_names, path, title=""):
                              label=name, alpha=0.85, step=None)
             bottom = bottom + share
     axs.set_ylim(0, 1)
-    axs.set_xlabel("perturbation radius (scaled units)")
-    axs.set_ylabel("share of outcomes")
+    axs.set_xlabel("perturbation radius r [-] (z = z* + r scale u; scale in rad, rad/s)")
+    axs.set_ylabel("share of outcomes [-]")
     axs.legend(fontsize=8, loc="lower left")
     for a in (ax, axs):
         if len(radii) > 1 and radii.min() > 0 and radii.max() / radii.min() > 20:

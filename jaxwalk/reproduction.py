@@ -19,6 +19,7 @@ from .analysis.continuation import continue_gait
 from .analysis.fixedpoint import find_gait, gait_status
 from .config import Config
 from .models import knees_feet as kf
+from .progress import note
 from .simulate import step_jit, trajectory
 
 PAPER_EIG = [0.9147, 0.9147, 0.1306, 0.1306, 1.382e-6, 1.382e-6, 1.104e-6]
@@ -53,7 +54,7 @@ def _full(z, p):
 
 
 def reproduce(cfg: Config, out: Path, gamma_to: float = 0.04, points: int = 9, steps: int = 10,
-              log=print) -> dict:
+              log=note) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.time()
     model, p, solver = cfg.model, cfg.params, cfg.solver

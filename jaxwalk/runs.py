@@ -11,8 +11,9 @@ import numpy as np
 
 from .analysis.continuation import Branch, continue_gait
 from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
-from .config import Config, ConfigError
-from .simulate import approach, step_jit, trajectory, walk  # noqa: F401  (step_jit: cli)
+from .config import Config, check_continuation
+from .simulate import approach, trajectory, walk
+from .progress import note
 from .status import OK, name
 
 
@@ -80,6 +81,7 @@ def simulate(cfg: Config, steps: int | None = None):
     model, p, solver = cfg.model, cfg.params, cfg.solver
     steps = steps or cfg.settings["simulate"]["steps"]
     t = time.time()
+    note(f"{model.name}: compiling the step map (cached: the next run loads it) and walking {steps} steps ...")
     z0, infos, records = cfg.initial, [], []
     if cfg.start is not None:  # first return to the section from a state off it
         z0, info = approach(model, cfg.start[0], cfg.start[1], p, solver)
@@ -107,36 +109,65 @@ def simulate(cfg: Config, steps: int | None = None):
     return summary, infos
 
 
-def fixedpoint(cfg: Config):
+def failure_of(model, info) -> dict | None:
+    """``{"domain", "time", "state"}`` where a step failed (``None`` if it did not)."""
+    if int(info.status) == OK:
+        return None
+    return _step_record(model, None, 0, None, info)["failure"]
+
+
+def fixedpoint(cfg: Config, config_path: str = "CONFIG"):
     """Newton from the config's initial state; eigenvalues at the result. Returns
-    ``(summary, gait, step info at the gait)``."""
+    ``(summary, gait, step info at the gait)``. Without a gait (``status`` not
+    ``converged``) the eigenvalues, period and step length are ``None``, ``failure``
+    says where the step from the last iterate failed and ``hint`` what to try."""
     model, p, solver = cfg.model, cfg.params, cfg.solver
     fp = cfg.settings["fixedpoint"]
     t = time.time()
-    gait = find_gait(model, cfg.initial, p, solver, fp["tol"], fp["max_iter"])
+    note(f"{model.name}: compiling the step map and its Jacobian (cached: the next run loads them) ...")
+
+    def show(k, residual, status):
+        note(f"  Newton {k}: |P(z) - z| = {residual:.3e}" + ("" if status == "ok" else f", step {status}"))
+
+    gait = find_gait(model, cfg.initial, p, solver, fp["tol"], fp["max_iter"], callback=show)
     info = gait.info
-    eig = eigenvalues(gait.jacobian)
     status = gait_status(gait, fp["tol"])
+    ok = status == "converged"
+    eig = eigenvalues(gait.jacobian) if ok else None
     summary = {
         "command": "fixedpoint",
         "model": model.name,
         "coordinates": list(model.section.coordinates),
-        "state": [float(v) for v in gait.z],
+        "status": status,
+        "state": [float(v) for v in gait.z] if ok else None,
         "initial_guess": [float(v) for v in cfg.initial],
         "residual": _finite(gait.residual),
-        "status": status,
         "iterations": int(gait.iterations),
-        "period": float(jnp.sum(info.durations)),
-        "durations": _named(model.domain_names, info.durations),
-        "step_length": float(model.step_length(info, p)),
-        "eigenvalues": [[float(e.real), float(e.imag)] for e in eig],
-        "eigenvalue_magnitudes": [float(abs(e)) for e in eig],
-        "spectral_radius": float(np.max(np.abs(eig))) if eig.size else 0.0,
-        "stable": bool(status == "converged" and np.max(np.abs(eig)) < 1.0),
+        "failure": failure_of(model, info),
+        "period": float(jnp.sum(info.durations)) if ok else None,
+        "durations": _named(model.domain_names, info.durations) if ok else None,
+        "step_length": float(model.step_length(info, p)) if ok else None,
+        "eigenvalues": [[float(e.real), float(e.imag)] for e in eig] if ok else None,
+        "eigenvalue_magnitudes": [float(abs(e)) for e in eig] if ok else None,
+        "spectral_radius": float(np.max(np.abs(eig))) if ok and eig.size else None,
+        "stable": bool(ok and np.max(np.abs(eig)) < 1.0),
         "wall_time_s": time.time() - t,
         "config": cfg.raw,
     }
+    if not ok:
+        summary["hint"] = (f"Newton from [initial] found none; give a better [initial], follow a gait from "
+                           f"parameters that have one (jaxwalk continue {config_path} --param NAME --from A --to B) "
+                           f"or look for one (jaxwalk search, a [search] table)")
     return summary, gait, info
+
+
+def why(summary: dict) -> str:
+    """One phrase: why a summary holds no gait (its status, the failure's domain and time)."""
+    f = summary.get("failure")
+    if f:
+        return f"{summary['status']} in domain {f['domain']} at t = {f['time']:.3g} s"
+    r = summary.get("residual")
+    return f"{summary['status']} (residual {r:.3g})" if r is not None else summary["status"]
 
 
 def branch_summary(cfg: Config, branch: Branch) -> dict:
@@ -153,6 +184,8 @@ def branch_summary(cfg: Config, branch: Branch) -> dict:
         "stable": [bool(np.max(np.abs(ev)) < 1) for ev in branch.eigenvalues],
         "bifurcations": branch.bifurcations,
         "end": branch.end,
+        **({} if branch.values else {"hint": "no gait on the whole interval: start where `jaxwalk fixedpoint` "
+                                              "converges (--from that value), or give a better [initial]"}),
         "config": cfg.raw,
     }
 
@@ -160,19 +193,18 @@ def branch_summary(cfg: Config, branch: Branch) -> dict:
 def continuation(cfg: Config, name: str, start: float, stop: float, points: int, callback=None):
     """Continue the config's gait (Newton from its initial state at ``name = start``)
     to ``name = stop``. ``callback(summary)`` after every point."""
-    from .params import specs
-
-    spec = specs(type(cfg.params))
-    if name not in spec:
-        raise ConfigError(f"--param {name}: not a parameter of {cfg.model_name} (one of {', '.join(spec)})")
-    for label, v in (("--from", start), ("--to", stop)):
-        s = spec[name]
-        if not np.isfinite(v) or (s["lo"] is not None and v < s["lo"]) or (s["hi"] is not None and v > s["hi"]):
-            raise ConfigError(f"{label} {v}: outside the range of params.{name} ({s['lo']}, {s['hi']}]")
-    if start == stop or points < 2:
-        raise ConfigError("--from and --to must differ, and --points be >= 2")
+    check_continuation(cfg, name, start, stop, points)
     fp = cfg.settings["fixedpoint"]
-    cb = None if callback is None else (lambda b: callback(branch_summary(cfg, b)))
+    note(f"{cfg.model.name}: continuing in {name} from {start:g} to {stop:g} (the first point compiles) ...")
+
+    def cb(b):
+        if b.values:
+            rho = [float(np.max(np.abs(e))) for e in b.eigenvalues]
+            note(f"  {len(b.values)} points, {name} in [{min(b.values):.6g}, {max(b.values):.6g}], "
+                 f"spectral radius {min(rho):.4f} to {max(rho):.4f}")
+        if callback is not None:
+            callback(branch_summary(cfg, b))
+
     branch = continue_gait(cfg.model, cfg.initial, cfg.params, cfg.solver, name, start, stop, points,
                            fp["tol"], fp["max_iter"], callback=cb)
     return branch_summary(cfg, branch), branch

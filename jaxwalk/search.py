@@ -30,18 +30,17 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from .analysis.batched import OUTCOME, OUTCOMES, find_gaits, stack
-from .analysis.fixedpoint import eigenvalues
-from .analysis.sensitivity import QUANTITIES, quantities
-from .basin import _keys, _num
 from .config import Config, ConfigError, in_bounds, load
-from .params import replace, specs
-from .progress import Progress
+from .config import keys_of as _keys
+from .config import number as _num
+from .status import NEWTON_OUTCOME as OUTCOME
+from .status import NEWTON_OUTCOMES as OUTCOMES
 from .store import Store, atomic
+
+# JAX (jaxwalk.analysis) is imported where the work starts: spec() checks a
+# [search] table without it.
 
 LANE_ARRAYS = ("point", "pass_", "source", "z0", "z", "jacobian", "outcome", "residual", "iterations",
                "failed_domain", "durations")
@@ -87,11 +86,11 @@ def _fields(where, table, known, form) -> tuple:
 
 def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[str, ...]]:
     _keys("search.guesses", t, ("initial", "configs", "perturb"))
-    names = cfg.model.section.coordinates
+    names = cfg.schema["section"]
     use_initial = t.get("initial", True)
     if not isinstance(use_initial, bool):
         raise ConfigError(f"search.guesses.initial: expected true or false, got {use_initial!r}")
-    base, labels = ([np.asarray(cfg.initial, float)], ["initial"]) if use_initial else ([], [])
+    base, labels = ([np.array([cfg.raw['initial'][n] for n in names])], ["initial"]) if use_initial else ([], [])
     configs = t.get("configs", [])
     if not isinstance(configs, list) or not all(isinstance(c, str) for c in configs):
         raise ConfigError(f"search.guesses.configs: expected a list of config paths, got {configs!r}")
@@ -102,7 +101,7 @@ def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[st
         other = load(path)
         if other.model_name != cfg.model_name:
             raise ConfigError(f"search.guesses.configs: {c!r} is a {other.model_name} config, not {cfg.model_name}")
-        base.append(np.asarray(other.initial, float))
+        base.append(np.array([other.raw['initial'][n] for n in names]))
         labels.append(Path(c).stem)
     if not base:
         raise ConfigError("search.guesses: no guess (set initial = true or give configs)")
@@ -128,7 +127,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
     t = cfg.raw["search"]
     _keys("search", t, ("grid", "sample", "guesses", "tol", "max_iter", "batch", "chunk", "distinct_tol",
                         "family_tol", "continuation", "max_passes"))
-    known = specs(type(cfg.params))
+    known = cfg.schema["params"]
     if ("grid" in t) == ("sample" in t):
         raise ConfigError("search: give exactly one of [search.grid] and [search.sample]")
     grid = sample = None
@@ -204,6 +203,11 @@ def neighbours(sp: Spec, pts: np.ndarray) -> list[np.ndarray]:
 
 def params_at(cfg: Config, sp: Spec, pts: np.ndarray, rows) -> object:
     """The parameter pytree with ``(len(rows),)`` leaves at ``pts[rows]``."""
+    import jax.numpy as jnp
+
+    from .analysis.batched import stack
+    from .params import replace
+
     return stack([replace(cfg.params, **{f: jnp.asarray(v) for f, v in zip(sp.fields, pts[r])}) for r in rows])
 
 
@@ -284,13 +288,17 @@ def _concat(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in LANE_ARRAYS}
 
 
-def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None) -> dict | None:
+def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None,
+        started: float | None = None) -> dict | None:
     """Run (or resume) the search of ``cfg`` into ``out``. Returns the summary once
     every pass is done (and writes ``search.npz``, ``summary.json``, the maps), or
-    ``None`` if chunks remain (``max_chunks`` reached, or other parts')."""
+    ``None`` if chunks remain (``max_chunks`` reached, or other parts').
+    ``started``: when the command began (``wall_time_s`` counts from it; default now)."""
     from . import plots
+    from .analysis.batched import find_gaits
+    from .progress import Progress
 
-    t_start = time.time()
+    t_start = time.time() if started is None else started
     sp = spec(cfg, base_dir)
     out = Path(out)
     pts = points(sp)
@@ -309,8 +317,8 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None)
         mine = [i for i in range(n_chunks) if i % n_parts == k_part]
         todo = [i for i in mine if not store.has(_chunk_key(pass_, i))]
         label = f"search pass {pass_}" + ("" if n_parts == 1 else f" part {k_part}/{n_parts}")
-        bar = Progress(len(mine), unit="chunk", label=label, done=len(mine) - len(todo), scale=sp.chunk,
-                       rate_unit="lanes/s", stream=stream)
+        bar = None if not todo else Progress(len(mine), unit="chunk", label=label, done=len(mine) - len(todo),
+                                             scale=sp.chunk, rate_unit="lanes/s", stream=stream)
         for i in todo:
             if budget is not None and budget <= 0:
                 break
@@ -331,7 +339,8 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None)
                 "durations": L.durations})
             bar.update(1)
             budget = None if budget is None else budget - 1
-        bar.close()
+        if bar is not None:
+            bar.close()
         parts = [store.load(_chunk_key(pass_, i)) for i in range(n_chunks)]
         if any(p is None for p in parts):
             return None
@@ -350,7 +359,7 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None)
     timing = {"wall_time_s": time.time() - t_start, "passes": len(done), "continuation_end": end,
               "first_chunk_s": first_s,
               "lanes_per_s": lanes_run / run_s if run_s > 0 else None}  # after the first chunk (compile)
-    summary, arrays = summarize(cfg, sp, pts, nbrs, lanes, timing)
+    summary, arrays = summarize(cfg, sp, pts, nbrs, lanes, timing, store)
     atomic(out / "search.npz", lambda f: np.savez(f, **arrays))
     summary["files"] = ["search.npz", "summary.json"] + plots_of(cfg, sp, pts, arrays, out, plots)
     summary["wall_time_s"] = time.time() - t_start  # this process's: a resumed run counts only its own part
@@ -359,10 +368,27 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None)
     return summary
 
 
-def _quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows: list[int], names: tuple) -> np.ndarray:
-    """``(len(rows), Q)`` gait quantities of the lanes ``rows`` (one vmapped program)."""
+def _quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows: list[int], names: tuple,
+                store: Store | None = None) -> np.ndarray:
+    """``(len(rows), Q)`` gait quantities of the lanes ``rows`` (one vmapped program),
+    kept in ``store`` so that a resumed run with every chunk done compiles nothing."""
     if not len(rows):
         return np.zeros((0, len(names)))
+    kept = None if store is None else store.load("quantities")
+    if kept is not None and np.array_equal(kept["rows"], rows) and list(kept["names"]) == list(names):
+        return kept["q"]
+    q = _evaluate_quantities(cfg, sp, pts, lanes, rows, names)
+    if store is not None:
+        store.save("quantities", {"rows": np.asarray(rows), "names": np.array(names), "q": q})
+    return q
+
+
+def _evaluate_quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows, names: tuple) -> np.ndarray:
+    import jax
+    import jax.numpy as jnp
+
+    from .analysis.sensitivity import quantities
+
     f = jax.jit(jax.vmap(lambda z, p: quantities(cfg.model, z, p, cfg.solver, names)[0]))
     out = []
     for a in range(0, len(rows), sp.batch):
@@ -374,8 +400,12 @@ def _quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows: list[int], names:
     return np.concatenate(out)
 
 
-def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict) -> tuple[dict, dict]:
+def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store: Store | None = None
+              ) -> tuple[dict, dict]:
     """``(summary.json content, search.npz arrays)``."""
+    from .analysis.fixedpoint import eigenvalues
+    from .analysis.sensitivity import QUANTITIES
+
     P = len(pts)
     found = gaits_of(lanes, P, sp.distinct_tol)
     rows = np.array([i for q in range(P) for i in found[q]], int)
@@ -385,7 +415,7 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict) -> tu
     rho = np.max(np.abs(eigs), axis=1) if len(rows) else np.zeros(0)
     fam = families(gait_point, states, nbrs, sp.family_tol)
     qnames = tuple(n for n in QUANTITIES(cfg.model) if n != "spectral_radius")
-    qv = _quantities(cfg, sp, pts, lanes, rows, qnames)
+    qv = _quantities(cfg, sp, pts, lanes, rows, qnames, store)
     # a point's status: converged if it has a gait, else its lanes' most common outcome
     status = np.empty(P, int)
     for q in range(P):
@@ -448,7 +478,7 @@ def plots_of(cfg: Config, sp: Spec, pts, arrays: dict, out: Path, plots) -> list
     """Maps (2-D grid), slices (3-D grid) or branches (1-D grid, or a sample):
     returns the file names."""
     title = f"{cfg.model.name}: gait search, {len(pts)} points"
-    known = specs(type(cfg.params))
+    known = cfg.schema["params"]
     labels = [f + (" [" + known[f]["doc"].rsplit("[", 1)[1] if known[f]["doc"].endswith("]") else "")
               for f in sp.fields]
     if sp.grid is not None and len(sp.grid) >= 2:

@@ -24,3 +24,7 @@ OK = CODE["ok"]
 def name(code) -> str:
     """Status name of an integer code."""
     return STATUSES[int(code)]
+
+# How a lane of the batched Newton (jaxwalk.analysis.find_gaits) ends: a gait, or why not.
+NEWTON_OUTCOMES = ("converged", "not_converged", "singular", "diverged") + STATUSES[1:]
+NEWTON_OUTCOME = {n: i for i, n in enumerate(NEWTON_OUTCOMES)}

@@ -38,6 +38,19 @@ class Store:
         else:
             atomic(man, lambda f: f.write(json.dumps({"hash": digest, **(meta or {})}).encode()))
 
+    @staticmethod
+    def refuse_other(folder: Path, field: str, value: str, label: str):
+        """``ConfigError`` if ``folder``'s manifest records another ``field`` than
+        ``value``: a run's cheap early check, before the work that its full hash needs."""
+        man = Path(folder) / "manifest.json"
+        try:
+            old = json.loads(man.read_text()).get(field)
+        except (OSError, ValueError):
+            return
+        if old is not None and old != value:
+            raise ConfigError(f"{label}: {Path(folder)} holds chunks of another config "
+                              f"({field} hash {str(old)[:12]} != {value[:12]}); use another --out or delete it")
+
     def path(self, key: str) -> Path:
         return self.dir / f"{key}.npz"
 

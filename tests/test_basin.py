@@ -36,7 +36,7 @@ chunk = 20
 batch = {BATCH}
 [[basin.slices]]
 coords = ["th_st", "thd_st"]
-resolution = [6, 5]
+resolution = [7, 5]
 half_widths = [0.1, 0.6]
 [basin.survival]
 radii = [0.01, 0.3]
@@ -164,12 +164,12 @@ def _arrays(out):
 def test_cli_writes_summary_arrays_and_pictures(cli_run):
     out = cli_run / "full"
     s = json.loads((out / "summary.json").read_text())
-    n = 6 * 5 + 2 * 8
+    n = 7 * 5 + 2 * 8
     assert s["n"] == n and sum(s["outcomes"].values()) == n
     assert s["fraction_converged"] == s["outcomes"]["converged"] / n
     assert s["outcomes"]["converged"] > 0 and s["outcomes"]["fall"] > 0
     (sl,) = s["slices"]
-    assert sl["coords"] == ["th_st", "thd_st"] and sl["n"] == 30 and len(sl["ci95"]) == 2
+    assert sl["coords"] == ["th_st", "thd_st"] and sl["n"] == 35 and len(sl["ci95"]) == 2
     small, large = s["survival"]["radii"]
     assert small["n"] == 8 and small["fraction_converged"] >= large["fraction_converged"]
     assert small["ci95"][0] <= small["fraction_converged"] <= small["ci95"][1]
@@ -177,8 +177,8 @@ def test_cli_writes_summary_arrays_and_pictures(cli_run):
     a = _arrays(out)
     assert a["states"].shape == (n, 3) and a["outcome"].shape == (n,)
     assert list(a["outcome_names"][a["outcome"][a["survived"] < 12]]) == ["fall"] * int((a["survived"] < 12).sum())
-    np.testing.assert_array_equal(a["states"][:30, 2], np.full(30, a["z_star"][2]))  # slice: thd_sw held
-    assert np.all(np.abs(a["states"][30:38] - a["z_star"]) <= 0.01 * np.array([0.1, 0.5, 1.0]))
+    np.testing.assert_array_equal(a["states"][:35, 2], np.full(35, a["z_star"][2]))  # slice: thd_sw held
+    assert np.all(np.abs(a["states"][35:43] - a["z_star"]) <= 0.01 * np.array([0.1, 0.5, 1.0]))
     for f in s["files"]:
         assert (out / f).stat().st_size > 1000
 
@@ -237,10 +237,12 @@ def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):
     ("basin.batch", "1", "basin.batch: must be in [2"),
     ("basin.stop_near", "1", "basin.stop_near: expected true or false"),
     ("basin.colour", "1", "basin.colour: unknown key"),
-    ("basin.slices", '[{coords = ["th_st", "knee"], resolution = 4, half_widths = [0.1, 0.1]}]',
+    ("basin.slices", '[{coords = ["th_st", "knee"], resolution = 5, half_widths = [0.1, 0.1]}]',
      "basin.slices[0].coords: expected 2 different section coordinates"),
-    ("basin.slices", '[{coords = ["th_st", "thd_st"], resolution = 4, half_widths = [0.1, -1]}]',
+    ("basin.slices", '[{coords = ["th_st", "thd_st"], resolution = 5, half_widths = [0.1, -1]}]',
      "basin.slices[0].half_widths[1]: must be in (0.0"),
+    ("basin.slices", '[{coords = ["th_st", "thd_st"], resolution = [5, 4], half_widths = [0.1, 0.1]}]',
+     "basin.slices[0].resolution: must be odd, so that the fixed point is a grid point"),
     ("basin.survival.distribution", "'normal'", "basin.survival.distribution: must be one of ball"),
     ("basin.survival.scale.knee", "1.0", "basin.survival.scale.knee: unknown key"),
     ("basin.survival.radii", "[]", "basin.survival.radii: expected a non-empty list"),
@@ -269,9 +271,9 @@ def test_shipped_basin_configs_are_valid():
     """Both at the sizes issue 5 asks for: a 100 x 100 slice, 10,000 samples."""
     from jaxwalk.basin import spec
 
-    assert spec(load(ROOT / "configs" / "basin_compass.toml")).slices[0].resolution == (100, 100)
+    assert spec(load(ROOT / "configs" / "basin_compass.toml")).slices[0].resolution == (101, 101)
     sp = spec(load(ROOT / "configs" / "basin_paper.toml"))
-    assert sp.slices[0].resolution == (100, 100) and sp.survival.samples * len(sp.survival.radii) >= 10_000
+    assert sp.slices[0].resolution == (101, 101) and sp.survival.samples * len(sp.survival.radii) >= 10_000
     assert sp.stop_near and len(sp.survival.scale) == 7
 
 

@@ -33,8 +33,8 @@ BAD = [
     ("model not a string", _with(model=3), "model: expected a string"),
     ("params not a table", _with(params=5), "params: expected a table"),
     ("unknown parameter", _with(params__hip_mas=10.0), "params.hip_mas: unknown key"),
-    ("negative mass", _with(params__hip_mass=-1.0), "params.hip_mass: must be > 0.0"),
-    ("zero length", _with(params__a=0.0), "params.a: must be > 0.0"),
+    ("negative mass", _with(params__hip_mass=-1.0), "params.hip_mass: must be >= 0.0001"),
+    ("zero length", _with(params__a=0.0), "params.a: must be >= 0.001"),
     ("slope out of range", _with(params__slope=1.0), "params.slope: must be <= 0.5"),
     ("string for a number", _with(params__leg_mass="five"), "params.leg_mass: expected a number"),
     ("bool for a number", _with(params__g=True), "params.g: expected a number"),
@@ -99,7 +99,7 @@ def test_file_errors_are_clear(tmp_path):
 def test_cli_prints_one_line_and_exits_2_on_bad_input(tmp_path, capsys):
     assert main(["simulate", "configs/compass.toml", "--set", "params.leg_mass=-5", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("jaxwalk: error: params.leg_mass: must be > 0.0") and "\n" not in err
+    assert err.startswith("jaxwalk: error: params.leg_mass: must be >= 0.0001") and "\n" not in err
     assert main(["fixedpoint", str(tmp_path / "nope.toml")]) == 2
     assert main(["simulate", "configs/compass.toml", "--steps", "0"]) == 2
     assert not (tmp_path / "summary.json").exists()
@@ -146,3 +146,10 @@ def test_structural_options_select_the_model_build():
         from_dict({"model": "knees_feet", "options": {"ground_checks": 1}})
     with pytest.raises(ConfigError, match="options.ground_checks: unknown key"):
         from_dict({**GOOD, "options": {"ground_checks": True}})
+
+
+def test_the_checked_method_names_are_the_integrators():
+    from jaxwalk.config import METHOD_NAMES
+    from jaxwalk.simulate import METHODS
+
+    assert set(METHOD_NAMES) == set(METHODS)

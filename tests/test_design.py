@@ -14,7 +14,7 @@ import pytest
 from jaxwalk.analysis import find_gait, fixed_point, quantities
 from jaxwalk.cli import main
 from jaxwalk.config import from_dict
-from jaxwalk.design import evaluate, problem, valid
+from jaxwalk.design import evaluate, problem, to_u, valid
 from jaxwalk.optimize import run
 from jaxwalk.params import replace
 
@@ -155,10 +155,21 @@ def test_central_spectral_derivative_matches_the_exact_second_order_one():
                      "optimize": {"tune": {"hip_mass": [2.0, 20.0], "a": [0.3, 0.7]},
                                   "objective": [{"quantity": "spectral_radius"}]}})
     prob = problem(cfg)
-    u = prob.to_u(cfg.params)
+    u = to_u(prob, cfg.params)
     m, p0, g = gait("compass")
     exact = evaluate(cfg.model, prob, cfg.params, u, g.z, cfg.solver, 1e-12)
     central = evaluate(cfg.model, dataclasses.replace(prob, spectral_derivative="central"),
                        cfg.params, u, g.z, cfg.solver, 1e-12)
     assert float(central.quantities["spectral_radius"]) == pytest.approx(float(exact.quantities["spectral_radius"]), rel=1e-12)
     np.testing.assert_allclose(central.grad, exact.grad, rtol=1e-6)
+
+
+def test_every_accepted_optimiser_is_an_optax_first_order_optimiser():
+    import inspect
+
+    import optax
+
+    from jaxwalk.problem import OPTIMISERS
+
+    for n in OPTIMISERS:
+        assert "learning_rate" in inspect.signature(getattr(optax, n)).parameters, n

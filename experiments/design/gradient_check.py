@@ -20,7 +20,7 @@ import numpy as np
 from jaxwalk.analysis import eigenvalues, find_gait, quantities
 from jaxwalk.cli import _compilation_cache
 from jaxwalk.config import load
-from jaxwalk.design import evaluate, problem
+from jaxwalk.design import evaluate, params_at, problem, to_u
 
 
 def main():
@@ -34,7 +34,7 @@ def main():
     cfg = load(args.config)
     prob = problem(cfg)
     tol = cfg.settings["fixedpoint"]["tol"]
-    u0 = prob.to_u(cfg.params)
+    u0 = to_u(prob, cfg.params)
     t = time.time()
     ev = evaluate(cfg.model, prob, cfg.params, u0, cfg.initial, cfg.solver, tol)
     t_eval = time.time() - t
@@ -45,7 +45,7 @@ def main():
         fd = []
         for s in (+1, -1):
             u = u0.at[i].add(s * args.h)
-            p = prob.params(cfg.params, u)
+            p = params_at(prob, cfg.params, u)
             g = find_gait(cfg.model, ev.z, p, cfg.solver, 1e-13)  # fully re-solved
             q, _ = quantities(cfg.model, g.z, p, cfg.solver, Q[1:], prob.samples)
             fd.append((np.asarray(g.z), {"spectral_radius": abs(eigenvalues(g.jacobian)[0]), **q},

@@ -32,12 +32,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..status import OK, STATUSES
+from ..status import NEWTON_OUTCOME, NEWTON_OUTCOMES, OK, STATUSES
 from ..simulate import step
 from .fixedpoint import _iterate, _jacobian, _usable
 
-OUTCOMES = ("converged", "not_converged", "singular", "diverged") + STATUSES[1:]
-OUTCOME = {n: i for i, n in enumerate(OUTCOMES)}
+OUTCOMES, OUTCOME = NEWTON_OUTCOMES, NEWTON_OUTCOME
 
 
 @eqx.filter_jit

@@ -60,7 +60,8 @@ def _usable(J, z1, z, status) -> bool:
     return status == OK and bool(np.all(np.isfinite(z1 - z)) and np.all(np.isfinite(J)))
 
 
-def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10, max_iter: int = 40):
+def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10, max_iter: int = 40,
+           callback=None):
     """Newton on ``F(z) = P(z) - z`` from the host, on the one compiled program
     :func:`linearise` (``(dP/dz, P(z), info)``) that also gives the eigenvalues: no
     Newton program of its own. The iteration and its stopping rule are
@@ -68,12 +69,15 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
     last step below ``atol + rtol |z|`` and ``|F|`` below ``atol``, max-norm).
 
     Returns ``(z, iterations, (J, P(z), info) at z)``; ``z`` is ``z0`` where an
-    iterate left the gait (a failed step) or stopped being finite."""
+    iterate left the gait (a failed step) or stopped being finite. ``callback(k,
+    residual, status name)`` after each evaluation (progress)."""
     eps = tol * 1e-2
     z = np.asarray(z0, float)
     lin = linearise(model, jnp.asarray(z), p, solver)
     for k in range(max_iter):
         J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
+        if callback is not None:
+            callback(k, float(np.max(np.abs(z1 - z))), name(info.status))
         if not _usable(J, z1, z, int(info.status)):
             z = np.asarray(z0, float)
             return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
@@ -88,11 +92,11 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
 
 
 def find_gait(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
-              max_iter: int = 40) -> Gait:
+              max_iter: int = 40, callback=None) -> Gait:
     """Newton from ``z0`` (:func:`newton`). Never raises for a bad guess: read
     ``status``/``residual``."""
     solver = solver.replace(adjoint="forward")
-    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter)
+    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter, callback)
     residual = jnp.where(info.status == OK, jnp.max(jnp.abs(z1 - z)), jnp.inf)
     return Gait(z, residual, info.status, jnp.asarray(iters), J, info)
 

@@ -25,13 +25,13 @@ from ..params import param
 
 
 class Params(eqx.Module):
-    hip_mass: float = param(10.0, "hip mass mH [kg]", lo=0.0)
-    leg_mass: float = param(5.0, "mass m of each leg [kg]", lo=0.0)
-    a: float = param(0.5, "leg mass distance above the foot [m]", lo=0.0)
-    b: float = param(0.5, "leg mass distance below the hip [m]", lo=0.0)
+    hip_mass: float = param(10.0, "hip mass mH [kg]", lo=1e-4, hi=1e4, open_lo=False)
+    leg_mass: float = param(5.0, "mass m of each leg [kg]", lo=1e-4, hi=1e4, open_lo=False)
+    a: float = param(0.5, "leg mass distance above the foot [m]", lo=1e-3, hi=100.0, open_lo=False)
+    b: float = param(0.5, "leg mass distance below the hip [m]", lo=1e-3, hi=100.0, open_lo=False)
     slope: float = param(0.0523598775598, "ground slope, descending towards +x [rad]", lo=-0.5, hi=0.5, open_lo=False)
     gamma: float = param(0.0, "controlled-symmetries shift gamma [rad] (0: passive)", lo=-0.5, hi=0.5, open_lo=False)
-    g: float = param(9.81, "gravity [m/s^2]", lo=0.0)
+    g: float = param(9.81, "gravity [m/s^2]", lo=0.0, hi=100.0)
     fall_height: float = param(0.5, "fall when the hip is below this fraction of l", lo=0.0, hi=1.0)
 
 

@@ -24,16 +24,16 @@ from ..params import param
 
 
 class Params(eqx.Module):
-    hip_mass: float = param(0.5, "hip mass [kg]", lo=0.0)
-    thigh_mass: float = param(0.5, "thigh mass [kg]", lo=0.0)
-    shank_mass: float = param(0.05, "shank mass [kg]", lo=0.0)
-    a1: float = param(0.375, "shank mass distance above the foot [m]", lo=0.0)
-    b1: float = param(0.125, "shank mass distance below the knee [m]", lo=0.0)
-    a2: float = param(0.175, "thigh mass distance above the knee [m]", lo=0.0)
-    b2: float = param(0.325, "thigh mass distance below the hip [m]", lo=0.0)
+    hip_mass: float = param(0.5, "hip mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
+    thigh_mass: float = param(0.5, "thigh mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
+    shank_mass: float = param(0.05, "shank mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
+    a1: float = param(0.375, "shank mass distance above the foot [m]", lo=1e-3, hi=100.0, open_lo=False)
+    b1: float = param(0.125, "shank mass distance below the knee [m]", lo=1e-3, hi=100.0, open_lo=False)
+    a2: float = param(0.175, "thigh mass distance above the knee [m]", lo=1e-3, hi=100.0, open_lo=False)
+    b2: float = param(0.325, "thigh mass distance below the hip [m]", lo=1e-3, hi=100.0, open_lo=False)
     slope: float = param(0.05, "ground slope, descending towards +x [rad]", lo=-0.5, hi=0.5, open_lo=False)
     gamma: float = param(0.0, "controlled-symmetries shift gamma [rad] (0: passive)", lo=-0.5, hi=0.5, open_lo=False)
-    g: float = param(9.81, "gravity [m/s^2]", lo=0.0)
+    g: float = param(9.81, "gravity [m/s^2]", lo=0.0, hi=100.0)
     fall_height: float = param(0.5, "fall when the hip is below this fraction of l", lo=0.0, hi=1.0)
 
 
