@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .config import Config, ConfigError, keys_of as _keys, number as _num
-from .store import Store, atomic
+from .store import Store, atomic, hash_of, write_json
 
 # JAX (jaxwalk.batch, jaxwalk.analysis) is imported where the work starts: spec()
 # checks a [basin] table without it.
@@ -222,7 +222,7 @@ def _missing(store: Store, n_chunks: int) -> list[int]:
 def _config_hash(cfg: Config) -> str:
     """Hash of the validated config but ``basin.batch`` (which changes no result)."""
     raw = {**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}
-    return hashlib.sha256(json.dumps(raw, sort_keys=True).encode()).hexdigest()
+    return hash_of(raw)
 
 
 def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
@@ -249,8 +249,7 @@ class Gait(NamedTuple):
 def gait_of(cfg: Config, out: Path | None = None) -> Gait:
     """Newton from ``cfg.initial``; kept in ``out/gait.npz`` under a hash of the
     config's other tables, so that a resumed run does not solve it again."""
-    key = hashlib.sha256(json.dumps({k: v for k, v in cfg.raw.items() if k != "basin"},
-                                    sort_keys=True).encode()).hexdigest()
+    key = hash_of({k: v for k, v in cfg.raw.items() if k != "basin"})
     path = None if out is None else Path(out) / "gait.npz"
     if path is not None and path.exists():
         try:
@@ -334,7 +333,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
                           else f", residual {gait.residual:.3g})"),
              "failure": gait.failure, "hint": "give an [initial] near a gait (jaxwalk fixedpoint finds one)",
              "wall_time_s": time.time() - t_start, "config": cfg.raw}
-        atomic(out / "summary.json", lambda f: f.write(json.dumps(s, indent=2).encode()))
+        write_json(out / "summary.json", s)
         return s
     z_star = np.asarray(gait.z)
     rho = float(np.max(np.abs(np.linalg.eigvals(gait.jacobian))))
@@ -391,7 +390,7 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
               "coordinates": np.array(cfg.model.section.coordinates), "z_star": z_star}
     atomic(out / "basin.npz", lambda f: np.savez(f, **arrays))
     summary["files"] = ["basin.npz", "summary.json"] + plots_of(cfg, sp, z_star, res, out, plots)
-    atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    write_json(out / "summary.json", summary)
     return summary
 
 

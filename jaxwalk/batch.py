@@ -52,7 +52,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Array
 
 from .hybrid.graph import HybridModel
-from .simulate import Solver, StepInfo, _through
+from .simulate import Solver, StepInfo, through
 from .status import CODE, OK, STATUSES
 
 OUTCOMES = ("converged", "not_converged") + STATUSES[1:]
@@ -70,7 +70,7 @@ def step_from(model: HybridModel, z: Array, status: Array, p, solver: Solver) ->
     a lane whose status is not ``OK`` integrates nothing and keeps ``z``."""
     status = jnp.where(status != OK, status, jnp.where(jnp.all(jnp.isfinite(z)), OK, CODE["nonfinite"]))
     x = model.domains[-1].reset(model.section.embed(z, p), p)
-    x_end, info = _through(model, x, p, solver, 0, status)
+    x_end, info = through(model, x, p, solver, 0, status)
     return jnp.where(info.status == OK, model.section.project(x_end, p), z), info
 
 

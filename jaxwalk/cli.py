@@ -7,7 +7,6 @@ one line, exit 130 / 143; basin, search and optimize resume when rerun.
 """
 
 import argparse
-import json
 import os
 import signal
 import sys
@@ -15,6 +14,7 @@ import time
 from pathlib import Path
 
 from .config import SECTIONS, ConfigError, check_continuation, load
+from .store import write_json
 
 RESUMABLE = ("basin", "search", "optimize")
 MAX_STEPS = SECTIONS["simulate"]["steps"][2][1]
@@ -24,12 +24,6 @@ STARTED = time.time()  # the command's start: reset by main()
 def _finished(summary: dict) -> dict:
     """``summary`` with ``wall_time_s`` the whole command's so far (imports included)."""
     return {**summary, "wall_time_s": time.time() - STARTED}
-
-
-def _write_json(path: Path, data: dict):
-    from .store import atomic
-
-    atomic(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
 def out_dir(args, command) -> Path:
@@ -79,7 +73,7 @@ def cmd_simulate(args) -> int:
         rec["outputs"] = ext
     plots.angles(cfg.model, segs, out / "angles.png")
     plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=_slope(cfg))
-    _write_json(out / "summary.json", _finished(summary))
+    write_json(out / "summary.json", _finished(summary))
     print(f"{cfg.model.name}: {summary['steps_completed']}/{summary['steps_requested']} steps, "
           f"status {summary['status']} -> {out}/summary.json")
     return 0
@@ -94,14 +88,14 @@ def cmd_fixedpoint(args) -> int:
     figures = ("angles.png", "stick.png", "eigenvalues.png")
     if summary["status"] != "converged":
         _clear(out, *figures)
-        _write_json(out / "summary.json", _finished(summary))
+        write_json(out / "summary.json", _finished(summary))
         print(f"{cfg.model.name}: no gait: {runs.why(summary)}; {summary['hint']} -> {out}/summary.json")
         return 0
     segs, offsets = runs.segments_of(cfg.model, cfg.params, cfg.solver, [info])
     plots.angles(cfg.model, segs, out / "angles.png", title=f"{cfg.model.name}: one period of the gait")
     plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=_slope(cfg), frames_per_domain=6)
     plots.spectrum([complex(*e) for e in summary["eigenvalues"]], out / "eigenvalues.png")
-    _write_json(out / "summary.json", _finished(summary))
+    write_json(out / "summary.json", _finished(summary))
     mags = ", ".join(f"{m:.4g}" for m in summary["eigenvalue_magnitudes"])
     print(f"{cfg.model.name}: {summary['status']}, residual {summary['residual']:.2e}, "
           f"|eig| = [{mags}] -> {out}/summary.json")
@@ -116,14 +110,14 @@ def cmd_continue(args) -> int:
 
     summary, branch = runs.continuation(
         cfg, args.param, args.start, args.stop, args.points,
-        callback=lambda s: _write_json(out / "summary.json", s),
+        callback=lambda s: write_json(out / "summary.json", s),
     )
     if branch.values:
         plots.bifurcation(branch, cfg.model.section.coordinates, out / "bifurcation.png",
                           model=cfg.model, param_doc=cfg.schema["params"][args.param]["doc"])
     else:
         _clear(out, "bifurcation.png")
-    _write_json(out / "summary.json", _finished(summary))
+    write_json(out / "summary.json", _finished(summary))
     stable = sum(summary["stable"])
     print(f"{cfg.model.name}: {len(branch.values)} points in {args.param} "
           f"[{args.start} -> {args.stop}], {stable} stable, "
@@ -165,7 +159,7 @@ def cmd_optimize(args) -> int:
     s = optimize.run(cfg, out, verify_steps=args.verify_steps)
     if s["status"] == "invalid_start":
         _clear(out, "optimized.toml", "history.png", "eigenvalues.png", "angles_start.png", "angles_final.png")
-        _write_json(out / "summary.json", _finished(s))
+        write_json(out / "summary.json", _finished(s))
         print(f"{cfg.model.name}: no gait to start from: {s['reason']} -> {out}/summary.json")
         return 0
     (out / "optimized.toml").write_text(optimize.config_text(cfg, s))
@@ -181,7 +175,7 @@ def cmd_optimize(args) -> int:
             info = step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
             segs, _ = runs.segments_of(cfg.model, p, cfg.solver, [info])
             plots.angles(cfg.model, segs, out / f"angles_{label}.png", title=f"{label} gait: one period")
-    _write_json(out / "summary.json", _finished(s))
+    write_json(out / "summary.json", _finished(s))
     print(f"{cfg.model.name}: {s['status']}; objective {ini['objective']:.5g} -> {fin['objective']:.5g}, "
           f"spectral radius {ini['spectral_radius']:.4f} -> {fin['spectral_radius']:.4f}; re-simulated: "
           f"{v.get('status')}, {v.get('walk', {}).get('steps_completed')} steps -> {out}/summary.json")

@@ -346,8 +346,12 @@ def _merged(base: dict, top: dict) -> dict:
 
 def _with_base(path: Path, seen: tuple = (), raw: dict | None = None) -> dict:
     """The config at ``path`` (or ``raw``, read from there) on top of its
-    ``base = "other.toml"`` (a path relative to it; bases may have bases)."""
+    ``base = "other.toml"`` (a path relative to it; bases may have bases). A
+    ``model = "walker.py"`` (a model file) is relative to the config too."""
     raw = dict(_read(path) if raw is None else raw)
+    model = raw.get("model")
+    if isinstance(model, str) and model.endswith(".py"):  # a model file, relative to this config
+        raw["model"] = str((path.parent / model).resolve())
     if "base" not in raw:
         return raw
     base = raw.pop("base")

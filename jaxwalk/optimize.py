@@ -11,7 +11,6 @@ Every iteration is appended to ``history.jsonl`` and the state to
 the first accepted gait inside every bound (e.g. a stable one).
 """
 
-import hashlib
 import json
 import math
 import os
@@ -29,6 +28,7 @@ from .design import evaluate, optimiser, params_at, problem, to_u, valid
 from .progress import Progress, note
 from .simulate import walk
 from .status import OK, name
+from .store import hash_of, write_json
 
 
 def _record(prob, p0, u, ev, it, accepted, halvings, why=None) -> dict:
@@ -77,7 +77,7 @@ def verify(cfg, p, z, steps: int = 50) -> dict:
 
 
 def _hash(cfg) -> str:
-    return hashlib.sha256(json.dumps(cfg.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return hash_of(cfg.raw)[:16]
 
 
 def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
@@ -126,7 +126,7 @@ def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
     else:
         hist_path.write_text(json.dumps(initial) + "\n")
         history = [initial]
-        meta_path.write_text(json.dumps({"config": key}))
+        write_json(meta_path, {"config": key})
     def reached(ev):
         return bool(prob.until) and all(a <= float(ev.quantities[k]) <= b for k, a, b in prob.until)
 

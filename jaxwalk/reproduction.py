@@ -7,7 +7,6 @@ paper's gamma, then writes the counterparts of Figures 3-6, an animation, the
 ground-reaction check and ``REPRODUCTION.md``. Only this module knows the paper.
 """
 
-import json
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from .analysis.fixedpoint import find_gait, gait_status
 from .config import Config
 from .models import knees_feet as kf
 from .progress import note
+from .store import write_json
 from .simulate import step_jit, trajectory
 
 PAPER_EIG = [0.9147, 0.9147, 0.1306, 0.1306, 1.382e-6, 1.382e-6, 1.104e-6]
@@ -76,13 +76,14 @@ def reproduce(cfg: Config, out: Path, gamma_to: float = 0.04, points: int = 9, s
     x_star = jnp.asarray(kf.PAPER_X_STAR)
     z_star = kf.MODEL.section.project(x_star, p)
     g0 = find_gait(model, z_star, p, solver, fp["tol"], fp["max_iter"])
-    at_gamma = {"status": gait_status(g0, fp["tol"]), "residual": runs._finite(g0.residual),
+    at_gamma = {"status": gait_status(g0, fp["tol"]), "residual": runs.finite_or_none(g0.residual),
                 "iterations": int(g0.iterations)}
     clock["newton"], tick = time.time() - tick, time.time()
 
     log(f"3/4 continuation in gamma {gamma} -> {gamma_to} ...")
     branch = continue_gait(model, z_star, p, solver, "gamma", gamma, gamma_to, points, fp["tol"], fp["max_iter"])
-    plots.bifurcation(branch, model.section.coordinates, out / "bifurcation.png")
+    plots.bifurcation(branch, model.section.coordinates, out / "bifurcation.png", model=model,
+                      param_doc=cfg.schema["params"]["gamma"]["doc"])
     rho = [float(np.max(np.abs(e))) for e in branch.eigenvalues]
     clock["continuation"], tick = time.time() - tick, time.time()
 
@@ -131,7 +132,7 @@ def reproduce(cfg: Config, out: Path, gamma_to: float = 0.04, points: int = 9, s
         "config": cfg.raw,
     }
     summary["wall_time_s"] = time.time() - t_all
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     (out / "REPRODUCTION.md").write_text(report(summary))
     return summary
 

@@ -17,7 +17,7 @@ from .progress import note
 from .status import OK, name
 
 
-def _finite(v):
+def finite_or_none(v):
     """A float for JSON; ``None`` where it is not finite (e.g. the residual of a
     failed step)."""
     v = float(v)
@@ -65,7 +65,7 @@ def segments_of(model, p, solver, infos, n=40, extremes=None):
         for i, ts, xs, outs in trajectory(model, info, p, solver, n):
             segs.append((k, i, np.asarray(ts) + t0, np.asarray(xs)))
             per[model.domains[i].name] = {
-                key: [_finite(np.min(v)), _finite(np.max(v))]
+                key: [finite_or_none(np.min(v)), finite_or_none(np.max(v))]
                 for key, v in ((key, np.asarray(v)) for key, v in outs.items()) if v.ndim == 1
             }
         if extremes is not None:
@@ -141,7 +141,7 @@ def fixedpoint(cfg: Config, config_path: str = "CONFIG"):
         "status": status,
         "state": [float(v) for v in gait.z] if ok else None,
         "initial_guess": [float(v) for v in cfg.initial],
-        "residual": _finite(gait.residual),
+        "residual": finite_or_none(gait.residual),
         "iterations": int(gait.iterations),
         "failure": failure_of(model, info),
         "period": float(jnp.sum(info.durations)) if ok else None,

@@ -37,7 +37,7 @@ from .config import keys_of as _keys
 from .config import number as _num
 from .status import NEWTON_OUTCOME as OUTCOME
 from .status import NEWTON_OUTCOMES as OUTCOMES
-from .store import Store, atomic
+from .store import Store, atomic, write_json
 
 # JAX (jaxwalk.analysis) is imported where the work starts: spec() checks a
 # [search] table without it.
@@ -364,7 +364,7 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None,
     summary["files"] = ["search.npz", "summary.json"] + plots_of(cfg, sp, pts, arrays, out, plots)
     summary["wall_time_s"] = time.time() - t_start  # this process's: a resumed run counts only its own part
     summary["points_per_s"] = len(pts) / summary["wall_time_s"]
-    atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    write_json(out / "summary.json", summary)
     return summary
 
 

@@ -263,7 +263,7 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
 
 
 def _through_modes(model: HybridModel, x: Array, p, solver: Solver, first: int, status):
-    """:func:`_through` on the model's mode table: one ``fori_loop`` over the
+    """:func:`through` on the model's mode table: one ``fori_loop`` over the
     domains ``first ... k-1`` around one ``diffeqsolve``."""
     modes, k = model.modes, len(model.domains)
     xp = modes.pad(x, first)
@@ -289,7 +289,7 @@ def _through_modes(model: HybridModel, x: Array, p, solver: Solver, first: int, 
     return info.x_exit[-1], info
 
 
-def _through(model: HybridModel, x: Array, p, solver: Solver, first: int, status):
+def through(model: HybridModel, x: Array, p, solver: Solver, first: int, status):
     """Flow from domain ``first`` (entry state ``x``) to the end of the cycle."""
     if model.modes is not None:
         return _through_modes(model, x, p, solver, first, status)
@@ -323,7 +323,7 @@ def step(model: HybridModel, z: Array, p, solver: Solver) -> tuple[Array, StepIn
     """
     status = jnp.where(jnp.all(jnp.isfinite(z)), OK, CODE["nonfinite"])
     x = model.domains[-1].reset(model.section.embed(z, p), p)
-    x_end, info = _through(model, x, p, solver, 0, status)
+    x_end, info = through(model, x, p, solver, 0, status)
     return jnp.where(info.status == OK, model.section.project(x_end, p), z), info
 
 
@@ -332,7 +332,7 @@ def approach(model: HybridModel, first: int, x: Array, p, solver: Solver):
     """From a state ``x`` inside domain ``first`` (not on the section) to the first
     return to the section: ``(z, StepInfo)``; on failure ``z`` is NaN-free zeros."""
     status = jnp.where(jnp.all(jnp.isfinite(x)), OK, CODE["nonfinite"])
-    x_end, info = _through(model, x, p, solver, first, status)
+    x_end, info = through(model, x, p, solver, first, status)
     z = model.section.project(x_end, p)
     return jnp.where(info.status == OK, z, jnp.zeros_like(z)), info
 
@@ -371,9 +371,9 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
             break
         ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
         if model.modes is None:
-            xs = _dense(domain, t0, info.x_entry[j], ts, p, solver)
+            xs = sample_domain(domain, t0, info.x_entry[j], ts, p, solver)
         else:  # one program for every domain
-            xs = _dense_mode(model.modes, jnp.asarray(i), t0, model.modes.pad(info.x_entry[j], i), ts, p, solver)
+            xs = sample_mode(model.modes, jnp.asarray(i), t0, model.modes.pad(info.x_entry[j], i), ts, p, solver)
             xs = jax.vmap(lambda x: model.modes.unpad(x, i))(xs)
         entry = domain.entry(t0, info.x_entry[j], p)
         outs = {} if domain.outputs is None else jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
@@ -382,15 +382,17 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
 
 
 @eqx.filter_jit
-def _dense(domain: Domain, t0, x0, ts, p, solver: Solver):
+def sample_domain(domain: Domain, t0, x0, ts, p, solver: Solver):
+    """States ``(len(ts), 2n)`` of ``domain`` at the times ``ts``, entered at ``t0`` in
+    ``x0`` (the dense output of plots and sampled gait quantities)."""
     entry = domain.entry(t0, x0, p)
     term = dfx.ODETerm(lambda t, x, args: domain.vector_field(t, x, *args))
     return _solve(term, t0, ts[-1], x0, (entry, p), solver, dfx.SaveAt(ts=ts)).ys
 
 
 @eqx.filter_jit
-def _dense_mode(modes, d, t0, x0, ts, p, solver: Solver):
-    """:func:`_dense` for domain ``d`` (traced) of a mode table; padded states."""
+def sample_mode(modes, d, t0, x0, ts, p, solver: Solver):
+    """:func:`sample_domain` for domain ``d`` (traced) of a mode table; padded states."""
     memory = modes.enter(d, t0, x0, p)
     return _solve(dfx.ODETerm(_mode_term), t0, ts[-1], x0, (modes, d, memory, p), solver,
                   dfx.SaveAt(ts=ts), norm=_mode_norm(modes, d)).ys

@@ -1,6 +1,7 @@
 """A resumable run's chunk files: one ``.npz`` per chunk, written atomically, in a
 folder whose manifest holds the run's hash (a folder of another run is refused)."""
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -18,6 +19,16 @@ def atomic(path: Path, write):
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def write_json(path: Path, data: dict):
+    """``data`` as indented JSON at ``path``, atomically (the one JSON writer)."""
+    atomic(Path(path), lambda f: f.write(json.dumps(data, indent=2).encode()))
+
+
+def hash_of(data) -> str:
+    """SHA-256 of ``data`` as sorted JSON: the key of a resumable run's inputs."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
 
 
 class Store:

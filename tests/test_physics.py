@@ -119,7 +119,7 @@ def test_holonomic_constraint_drift_stays_below_1e9():
     f = jw.flow(dom, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(f.status)] == "time_limit"
     ts = jnp.linspace(0.0, 5.0, 200)
-    xs = jw.simulate._dense(dom, jnp.asarray(0.0), x0, ts, None, TIGHT)
+    xs = jw.simulate.sample_domain(dom, jnp.asarray(0.0), x0, ts, None, TIGHT)
     drift = jax.vmap(lambda x: eta(x[:2], None)[0])(xs)
     vel = jax.vmap(lambda x: x[:2] @ x[2:])(xs)
     assert float(jnp.max(jnp.abs(drift))) < 1e-9

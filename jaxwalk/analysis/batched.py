@@ -34,7 +34,7 @@ import numpy as np
 
 from ..status import NEWTON_OUTCOME, NEWTON_OUTCOMES, OK, STATUSES
 from ..simulate import step
-from .fixedpoint import _iterate, _jacobian, _usable
+from .fixedpoint import newton_step, jacobian_program, usable
 
 OUTCOMES, OUTCOME = NEWTON_OUTCOMES, NEWTON_OUTCOME
 
@@ -44,7 +44,7 @@ def _linearise_lanes(model, zs, ps, solver):
     """``vmap`` of ``linearise`` over ``zs (B, s)`` and the ``(B,)`` leaves of ``ps``:
     ``(J (B, s, s), P(z) (B, s), status (B,), failed_domain (B,), durations (B, k))``."""
     def one(z, p):
-        J, z1, info = _jacobian(model, z, p, solver)
+        J, z1, info = jacobian_program(model, z, p, solver)
         return J, z1, info.status, info.failed_domain, info.durations
 
     return jax.vmap(one)(zs, ps)
@@ -124,13 +124,13 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
             J[i], z1[i], failed[i], dur[i] = Jj, z1j, fd, du
             if st != OK:
                 outcome[i] = OUTCOME[STATUSES[int(st)]]
-            elif not _usable(Jj, z1j, z[i], int(st)):
+            elif not usable(Jj, z1j, z[i], int(st)):
                 outcome[i] = OUTCOME["diverged"]
             elif last[i]:
                 res = np.max(np.abs(z1j - z[i]))
                 outcome[i] = OUTCOME["converged" if res <= tol else "not_converged"]
             else:
-                it = _iterate(z[i], Jj, z1j, eps)
+                it = newton_step(z[i], Jj, z1j, eps)
                 if it is None:
                     outcome[i] = OUTCOME["singular"]
                     continue

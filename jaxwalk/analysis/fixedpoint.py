@@ -29,7 +29,9 @@ class Gait(eqx.Module):
 
 
 @eqx.filter_jit
-def _jacobian(model, z, p, solver):
+def jacobian_program(model, z, p, solver):
+    """The compiled ``(dP/dz, P(z), info)`` with ``solver`` as given (its adjoint must
+    be forward mode: :func:`linearise` sets it)."""
     def P(z_):
         z1, info = step(model, z_, p, solver)
         return z1, (z1, info)
@@ -40,10 +42,10 @@ def _jacobian(model, z, p, solver):
 
 def linearise(model: HybridModel, z: Array, p, solver: Solver):
     """``(dP/dz (s, s), P(z), StepInfo)`` by forward mode."""
-    return _jacobian(model, z, p, solver.replace(adjoint="forward"))
+    return jacobian_program(model, z, p, solver.replace(adjoint="forward"))
 
 
-def _iterate(z, J, z1, eps):
+def newton_step(z, J, z1, eps):
     """One host Newton iteration from ``(dP/dz, P(z))`` at ``z``: ``(z_next, small)``
     (``small``: optimistix.Newton's Cauchy termination holds), ``None`` if
     ``dP/dz - I`` is singular."""
@@ -56,7 +58,8 @@ def _iterate(z, J, z1, eps):
     return z + diff, small
 
 
-def _usable(J, z1, z, status) -> bool:
+def usable(J, z1, z, status) -> bool:
+    """Whether a Newton iterate can go on: the step ended ``ok`` and all is finite."""
     return status == OK and bool(np.all(np.isfinite(z1 - z)) and np.all(np.isfinite(J)))
 
 
@@ -78,10 +81,10 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
         J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
         if callback is not None:
             callback(k, float(np.max(np.abs(z1 - z))), name(info.status))
-        if not _usable(J, z1, z, int(info.status)):
+        if not usable(J, z1, z, int(info.status)):
             z = np.asarray(z0, float)
             return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
-        it = _iterate(z, J, z1, eps)
+        it = newton_step(z, J, z1, eps)
         if it is None:
             return jnp.asarray(z), k, lin
         z, small = it

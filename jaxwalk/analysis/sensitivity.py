@@ -23,7 +23,7 @@ import optimistix as optx
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
-from ..simulate import Solver, _dense, _dense_mode, step
+from ..simulate import Solver, sample_domain, sample_mode, step
 from ..status import OK
 
 GENERIC = {
@@ -92,7 +92,7 @@ def samples(model: HybridModel, info, p, solver: Solver, n: int):
     for j, d in enumerate(model.domains[info.first:]):
         t0, dur = info.t_entry[j], info.durations[j]
         ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
-        xs = _dense(d, t0, info.x_entry[j], ts, p, solver)
+        xs = sample_domain(d, t0, info.x_entry[j], ts, p, solver)
         entry = d.entry(t0, info.x_entry[j], p)
 
         def outputs(t, x, d=d, entry=entry):
@@ -111,7 +111,7 @@ def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
     ts = info.t_entry[:, None] + info.durations[:, None] * jnp.linspace(0.0, 1.0, n)[None, :]
     x0 = jnp.stack([modes.pad(info.x_entry[j], i) for j, i in enumerate(idx)])
     ds = jnp.arange(first, len(model.domains))
-    dense = jax.vmap(lambda d, t0, x, t: _dense_mode(modes, d, t0, x, t, p, solver))
+    dense = jax.vmap(lambda d, t0, x, t: sample_mode(modes, d, t0, x, t, p, solver))
     xs = dense(ds, info.t_entry, x0, ts)  # (k, n, 2N)
 
     def margins(d, t0, x_in, t, x):

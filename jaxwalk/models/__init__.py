@@ -22,16 +22,48 @@ _HERE = Path(__file__).parent
 _FILE = _HERE / "schema.json"
 
 
+def _unknown(name: str) -> ValueError:
+    return ValueError(f"unknown model {name!r}; known models: {', '.join(NAMES)}, or a model file (*.py)")
+
+
 def get(name: str):
-    """The zoo module called ``name`` (``ValueError`` if there is none)."""
+    """The zoo module called ``name``, or the model file at the path ``name``
+    (``*.py``: a module of its own with ``Params``, ``MODEL`` and ``GUESS``, as the
+    zoo's; see docs/architecture.md). ``ValueError`` if there is none."""
+    if name.endswith(".py"):
+        return _from_file(str(Path(name).resolve()))
     if name not in NAMES:
-        raise ValueError(f"unknown model {name!r}; known models: {', '.join(NAMES)}")
+        raise _unknown(name)
     return importlib.import_module(f"{__name__}.{name}")
 
 
+@functools.cache
+def _from_file(path: str):
+    import importlib.util
+    import sys
+
+    f = Path(path)
+    if not f.is_file():
+        raise ValueError(f"no model file {path!r}")
+    name = f"jaxwalk_model_{f.stem}_{hashlib.sha256(path.encode()).hexdigest()[:8]}"
+    spec = importlib.util.spec_from_file_location(name, f)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception as e:  # the user's model: one line, where and what
+        del sys.modules[name]
+        raise ValueError(f"model file {path!r} fails to import: {type(e).__name__}: {e}") from None
+    missing = [a for a in ("Params", "MODEL", "GUESS") if getattr(module, a, None) is None]
+    if missing:
+        raise ValueError(f"model file {path!r} defines no {missing[0]} (a model defines Params, MODEL, GUESS)")
+    return module
+
+
 def _source_hash(name: str) -> str:
+    model = Path(name) if name.endswith(".py") else _HERE / f"{name}.py"
     h = hashlib.sha256()
-    for f in (_HERE / f"{name}.py", _HERE.parent / "params.py", _HERE.parent / "analysis" / "sensitivity.py"):
+    for f in (model, _HERE.parent / "params.py", _HERE.parent / "analysis" / "sensitivity.py"):
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
@@ -45,7 +77,8 @@ def derive(name: str) -> dict:
 
     module = get(name)
     model = module.MODEL
-    options = list(inspect.signature(module.build).parameters) if hasattr(module, "build") else []
+    build = getattr(module, "build", None)
+    options = list(inspect.signature(build).parameters) if build is not None else []
     quantities = {}  # per set of options switched on ("" for none), e.g. "ground_checks"
     for on in itertools.product((False, True), repeat=len(options)):
         built = module.build(**dict(zip(options, on))) if options else model
@@ -81,8 +114,10 @@ def schema(name: str) -> dict:
     "options": [...], "quantities": {"opt1,opt2": {quantity: doc}}}`` of model
     ``name`` (``ValueError`` if there is none); ``quantities`` is keyed by the
     options switched on, ``""`` for none."""
+    if name.endswith(".py"):  # a model of one's own: read off the model (imports JAX)
+        return derive(name)
     if name not in NAMES:
-        raise ValueError(f"unknown model {name!r}; known models: {', '.join(NAMES)}")
+        raise _unknown(name)
     entry = _committed().get(name)
     if entry is None or entry.get("source") != _source_hash(name):
         entry = derive(name)

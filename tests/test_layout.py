@@ -1,0 +1,95 @@
+"""The package's shape: no module imports another's private name, the modules'
+import-time graph has no cycle, and checking a config imports no JAX."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+PKG = Path(__file__).resolve().parents[1] / "jaxwalk"
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for f in PKG.rglob("*.py"):
+        parts = f.relative_to(PKG.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    return out
+
+
+def _imports(name: str, path: Path, top_only: bool):
+    """``(module imported, names)`` of ``path``'s imports (``top_only``: those run at
+    import time, i.e. not inside a function)."""
+    tree = ast.parse(path.read_text())
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    nodes = tree.body if top_only else ast.walk(tree)
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            yield mod, [a.name for a in node.names]
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, []
+
+
+def _private(n: str) -> bool:
+    return n.startswith("_") and not n.startswith("__")
+
+
+def test_no_module_imports_a_private_name_of_another():
+    """Neither ``from .x import _y`` nor ``from . import x`` then ``x._y``."""
+    mods, bad = _modules(), []
+    for name, path in mods.items():
+        aliases = set()
+        for mod, names in _imports(name, path, top_only=False):
+            if mod.startswith("jaxwalk") and mod != name:
+                bad += [f"{name} imports {mod}.{n}" for n in names if _private(n)]
+                aliases |= {n for n in names if f"{mod}.{n}" in mods}
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases \
+                    and _private(node.attr):
+                bad.append(f"{name} uses {node.value.id}.{node.attr}")
+    assert not bad, bad
+
+
+def test_the_import_time_graph_has_no_cycle():
+    mods = _modules()
+    graph = {}
+    for name, path in mods.items():
+        deps = set()
+        for mod, names in _imports(name, path, top_only=True):
+            for target in [mod] + [f"{mod}.{n}" for n in names]:
+                if target in mods and target != name:
+                    deps.add(target)
+        graph[name] = deps
+    state, cycle = {}, []
+
+    def visit(n, trail):
+        state[n] = "open"
+        for m in sorted(graph[n]):
+            if state.get(m) == "open" and not (m == n.rpartition(".")[0] or n.startswith(m + ".")):
+                cycle.append(trail + [m])
+            elif m not in state:
+                visit(m, trail + [m])
+        state[n] = "done"
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+    assert not cycle, cycle
+
+
+def test_checking_every_shipped_config_imports_no_jax():
+    script = ("import glob, sys\nfrom jaxwalk.config import load\nfrom jaxwalk import basin, search, problem\n"
+              "for f in sorted(glob.glob('configs/*.toml')):\n"
+              "    cfg = load(f)\n"
+              "    'basin' in cfg.raw and basin.spec(cfg)\n"
+              "    'search' in cfg.raw and search.spec(cfg, 'configs')\n"
+              "    'optimize' in cfg.raw and problem.problem(cfg)\n"
+              "print('jax' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=PKG.parent, timeout=120)
+    assert r.stdout.strip() == "False", r.stderr
