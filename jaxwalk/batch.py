@@ -53,10 +53,10 @@ from jaxtyping import Array
 
 from .hybrid.graph import HybridModel
 from .simulate import Solver, StepInfo, through
-from .status import CODE, OK, STATUSES
+from .status import BASIN, CODE, OK, STEP
 
-OUTCOMES = ("converged", "not_converged") + STATUSES[1:]
-OUTCOME = {n: i for i, n in enumerate(OUTCOMES)}
+OUTCOMES, OUTCOME = BASIN.names, BASIN.code
+_OF_STEP = BASIN.table(STEP)  # a step failure's code -> the basin outcome of that name
 IDLE = CODE["nonfinite"]  # prior status given to lanes that must not move
 
 
@@ -114,12 +114,11 @@ class Result(eqx.Module):
     z: Array
 
 
-def classify(z, status, done, z_star, tol) -> Result:
+def outcomes_of(z, status, done, z_star, tol) -> Result:
     """Outcomes of finished lanes (NumPy: exact, no compile)."""
     near = within(z, np.asarray(z_star), tol)
     ok = status == OK
-    outcome = np.where(ok, np.where(near, OUTCOME["converged"], OUTCOME["not_converged"]),
-                       status + (len(OUTCOMES) - len(STATUSES)))
+    outcome = np.where(ok, np.where(near, OUTCOME["converged"], OUTCOME["not_converged"]), _OF_STEP[status])
     return Result(outcome.astype(np.int8), done.astype(np.int32),
                   np.where(ok, -1, done + 1).astype(np.int32), z)
 
@@ -175,7 +174,7 @@ def run_states(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, to
         idx = np.concatenate([live, np.full(batch - live.size, n)])
         z1, st1, k1 = f(put(z[idx]), put(st[idx]), put(k[idx]), *args)
         z[live], st[live], k[live] = (np.asarray(a)[: live.size] for a in (z1, st1, k1))
-    return classify(z[:n], st[:n], k[:n], z_star, tol)
+    return outcomes_of(z[:n], st[:n], k[:n], z_star, tol)
 
 
 def run_chunks(model: HybridModel, zs, p, solver: Solver, steps: int, z_star, tol: float,

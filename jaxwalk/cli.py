@@ -1,29 +1,43 @@
-"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | basin | search | params``: parse, call :mod:`jaxwalk.runs`, write.
+"""``jaxwalk simulate | fixedpoint | continue | reproduce | optimize | basin | search | params``.
+
+Each command but ``params`` is a study (:mod:`jaxwalk.studies`): ``job(args)``
+checks the input, ``run(job, out)`` computes, ``report(job, result, out)`` writes
+and says what it found. This module is the table of them and argument parsing.
 
 A bad input (arguments, config, ``--set``, ``--out``) prints one line and exits 2,
 before JAX is imported or anything is written. A walker with no gait is an answer
 (exit 0, its status in ``summary.json``), not an error. Interrupted (Ctrl-C, SIGTERM):
-one line, exit 130 / 143; basin, search and optimize resume when rerun.
+one line, exit 130 / 143; basin, search, optimize and reproduce resume when rerun.
 """
 
 import argparse
+import importlib
 import os
 import signal
 import sys
 import time
 from pathlib import Path
 
-from .config import SECTIONS, ConfigError, check_continuation, load
-from .store import write_json
+from .config import ConfigError
 
-RESUMABLE = ("basin", "search", "optimize")
-MAX_STEPS = SECTIONS["simulate"]["steps"][2][1]
-STARTED = time.time()  # the command's start: reset by main()
+# command -> (its study in jaxwalk.studies, what it does)
+COMMANDS = {
+    "simulate": ("walk", "walk some steps from the config's initial state"),
+    "fixedpoint": ("gait", "Newton for a periodic gait; its eigenvalues"),
+    "continue": ("branch", "continue the gait in one parameter; bifurcation picture"),
+    "reproduce": ("reproduce", "the paper's biped beside the paper: figures and REPRODUCTION.md"),
+    "optimize": ("design", "tune gains and physical constants with optax ([optimize] table)"),
+    "basin": ("basin", "basins of attraction: 2-D slices, survival curve ([basin] table)"),
+    "search": ("search", "batched Newton over a box of parameters: where gaits exist, are stable, "
+                         "and their families ([search] table)"),
+}
+RESUMABLE = ("basin", "search", "optimize", "reproduce")
+ABOUT = """Simulate hybrid bipedal walkers, find their gaits, map basins, tune parameters.
 
-
-def _finished(summary: dict) -> dict:
-    """``summary`` with ``wall_time_s`` the whole command's so far (imports included)."""
-    return {**summary, "wall_time_s": time.time() - STARTED}
+A bad input prints one line and exits 2 before anything is written. A walker
+with no gait is an answer (exit 0, its status in summary.json). Interrupted:
+one line, exit 130 (Ctrl-C) or 143 (SIGTERM); basin, search, optimize and
+reproduce resume when the same command is run again."""
 
 
 def out_dir(args, command) -> Path:
@@ -45,195 +59,17 @@ def out_dir(args, command) -> Path:
         probe.unlink()
     except OSError as e:
         raise ConfigError(f"--out {str(out)!r}: cannot write there ({e.strerror or e})") from None
-    _compilation_cache()
+    compilation_cache()
     return out
 
 
-def _clear(out: Path, *names):
-    """Remove figures a previous run left in ``out`` that this run does not draw."""
-    for n in names:
-        (out / n).unlink(missing_ok=True)
-
-
-def _slope(cfg) -> float:
-    return float(cfg.raw["params"].get("slope", 0.0))
-
-
-def cmd_simulate(args) -> int:
-    if args.steps is not None and not 1 <= args.steps <= MAX_STEPS:
-        raise ConfigError(f"--steps: must be in [1, {MAX_STEPS}], got {args.steps}")
-    cfg = load(args.config, tuple(args.set))
-    out = out_dir(args, "simulate")
-    from . import plots, runs
-
-    summary, infos = runs.simulate(cfg, args.steps)
-    extremes = []
-    segs, offsets = runs.segments_of(cfg.model, cfg.params, cfg.solver, infos, extremes=extremes)
-    for rec, ext in zip(summary["steps"], extremes):
-        rec["outputs"] = ext
-    plots.angles(cfg.model, segs, out / "angles.png")
-    plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=_slope(cfg))
-    write_json(out / "summary.json", _finished(summary))
-    print(f"{cfg.model.name}: {summary['steps_completed']}/{summary['steps_requested']} steps, "
-          f"status {summary['status']} -> {out}/summary.json")
-    return 0
-
-
-def cmd_fixedpoint(args) -> int:
-    cfg = load(args.config, tuple(args.set))
-    out = out_dir(args, "fixedpoint")
-    from . import plots, runs
-
-    summary, gait, info = runs.fixedpoint(cfg, config_path=args.config)
-    figures = ("angles.png", "stick.png", "eigenvalues.png")
-    if summary["status"] != "converged":
-        _clear(out, *figures)
-        write_json(out / "summary.json", _finished(summary))
-        print(f"{cfg.model.name}: no gait: {runs.why(summary)}; {summary['hint']} -> {out}/summary.json")
-        return 0
-    segs, offsets = runs.segments_of(cfg.model, cfg.params, cfg.solver, [info])
-    plots.angles(cfg.model, segs, out / "angles.png", title=f"{cfg.model.name}: one period of the gait")
-    plots.strip(cfg.model, cfg.params, segs, offsets, out / "stick.png", slope=_slope(cfg), frames_per_domain=6)
-    plots.spectrum([complex(*e) for e in summary["eigenvalues"]], out / "eigenvalues.png")
-    write_json(out / "summary.json", _finished(summary))
-    mags = ", ".join(f"{m:.4g}" for m in summary["eigenvalue_magnitudes"])
-    print(f"{cfg.model.name}: {summary['status']}, residual {summary['residual']:.2e}, "
-          f"|eig| = [{mags}] -> {out}/summary.json")
-    return 0
-
-
-def cmd_continue(args) -> int:
-    cfg = load(args.config, tuple(args.set))
-    check_continuation(cfg, args.param, args.start, args.stop, args.points)
-    out = out_dir(args, "continue")
-    from . import plots, runs
-
-    summary, branch = runs.continuation(
-        cfg, args.param, args.start, args.stop, args.points,
-        callback=lambda s: write_json(out / "summary.json", s),
-    )
-    if branch.values:
-        plots.bifurcation(branch, cfg.model.section.coordinates, out / "bifurcation.png",
-                          model=cfg.model, param_doc=cfg.schema["params"][args.param]["doc"])
-    else:
-        _clear(out, "bifurcation.png")
-    write_json(out / "summary.json", _finished(summary))
-    stable = sum(summary["stable"])
-    print(f"{cfg.model.name}: {len(branch.values)} points in {args.param} "
-          f"[{args.start} -> {args.stop}], {stable} stable, "
-          f"{len(branch.bifurcations)} bifurcations; {branch.end} -> {out}/summary.json")
-    return 0
-
-
-def cmd_reproduce(args) -> int:
-    for flag, v in (("--points", args.points), ("--steps", args.steps)):
-        if not 2 <= v <= 1000:
-            raise ConfigError(f"{flag}: must be in [2, 1000], got {v}")
-    cfg = load(args.config, tuple(args.set))
-    if cfg.model_name != "knees_feet":
-        raise ConfigError(f"model: reproduce is for the paper's biped (knees_feet), got {cfg.model_name!r}")
-    out = out_dir(args, "reproduce")
-    from .reproduction import reproduce
-
-    s = reproduce(cfg, out, gamma_to=args.gamma_to, points=args.points, steps=args.steps)
-    print(f"reproduce: walk {s['walk']['status']} after {s['walk']['steps_completed']} steps; "
-          f"fixed point at gamma {cfg.params.gamma:.3g}: {s['fixed_point_at_gamma']['status']}; "
-          f"branch: {len(s['branch']['values'])} points -> {out}/REPRODUCTION.md ({s['wall_time_s']:.0f} s)")
-    return 0
-
-
-def cmd_optimize(args) -> int:
-    if not 0 <= args.verify_steps <= MAX_STEPS:
-        raise ConfigError(f"--verify-steps: must be in [0, {MAX_STEPS}], got {args.verify_steps}")
-    cfg = load(args.config, tuple(args.set))
-    from .problem import problem
-
-    problem(cfg)  # config errors before JAX
-    out = out_dir(args, "optimize")
-    import jax.numpy as jnp
-
-    from . import optimize, plots, runs
-    from .params import replace
-    from .simulate import step_jit
-
-    s = optimize.run(cfg, out, verify_steps=args.verify_steps)
-    if s["status"] == "invalid_start":
-        _clear(out, "optimized.toml", "history.png", "eigenvalues.png", "angles_start.png", "angles_final.png")
-        write_json(out / "summary.json", _finished(s))
-        print(f"{cfg.model.name}: no gait to start from: {s['reason']} -> {out}/summary.json")
-        return 0
-    (out / "optimized.toml").write_text(optimize.config_text(cfg, s))
-    plots.history(s["history"], out / "history.png")
-    fin, ini = s["final"], s["initial"]
-    v = fin.get("verification") or {}
-    if v:
-        plots.spectrum({"start": [complex(*e) for e in ini["eigenvalues"]],
-                        "final": [complex(*e) for e in v["eigenvalues"]]},
-                       out / "eigenvalues.png", title="step-map eigenvalues, start and final")
-        for label, rec in (("start", ini), ("final", {**fin, "state": v["state"]})):
-            p = replace(cfg.params, **rec["params"])
-            info = step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
-            segs, _ = runs.segments_of(cfg.model, p, cfg.solver, [info])
-            plots.angles(cfg.model, segs, out / f"angles_{label}.png", title=f"{label} gait: one period")
-    write_json(out / "summary.json", _finished(s))
-    print(f"{cfg.model.name}: {s['status']}; objective {ini['objective']:.5g} -> {fin['objective']:.5g}, "
-          f"spectral radius {ini['spectral_radius']:.4f} -> {fin['spectral_radius']:.4f}; re-simulated: "
-          f"{v.get('status')}, {v.get('walk', {}).get('steps_completed')} steps -> {out}/summary.json")
-    return 0
-
-
-def _part(args):
-    """``(K, P)`` of ``--part K/P`` (None without it); checks ``--max-chunks``."""
-    if args.max_chunks is not None and args.max_chunks < 1:
-        raise ConfigError(f"--max-chunks: must be >= 1, got {args.max_chunks}")
-    if args.part is None:
-        return None
-    k, _, n = args.part.partition("/")
-    if not (k.isdigit() and n.isdigit() and int(k) < int(n)):
-        raise ConfigError(f"--part: expected K/P with 0 <= K < P (e.g. 0/2), got {args.part!r}")
-    return int(k), int(n)
-
-
-def cmd_basin(args) -> int:
-    part = _part(args)
-    cfg = load(args.config, tuple(args.set))
-    from . import basin
-
-    basin.spec(cfg)  # config errors before any compiling
-    out = out_dir(args, "basin")
-    s = basin.run(cfg, out, max_chunks=args.max_chunks, part=part, started=STARTED)
-    if s is None:
-        print(f"basin: stopped with chunks left; run the same command again to resume -> {out}")
-        return 0
-    if s["status"] != "converged":
-        print(f"{cfg.model.name}: no gait to map the basin of: {s['reason']} -> {out}/summary.json")
-        return 0
-    radii = s.get("survival", {}).get("radii", [])
-    curve = ", ".join(f"{r['radius']:g}: {r['fraction_converged']:.3f}" for r in radii)
-    groups = "; ".join(f"slice {i}: {sl['fraction_converged']:.3f}" for i, sl in enumerate(s["slices"]))
-    print(f"{cfg.model.name}: {s['n']} states in {s['wall_time_s']:.0f} s; converged: "
-          f"{groups}{'; ' if groups and curve else ''}{f'by radius {curve}' if curve else ''} -> {out}/summary.json")
-    return 0
-
-
-def cmd_search(args) -> int:
-    part = _part(args)
-    cfg = load(args.config, tuple(args.set))
-    from . import search
-
-    base_dir = Path(args.config).parent
-    search.spec(cfg, base_dir)  # config errors before any compiling
-    out = out_dir(args, "search")
-    s = search.run(cfg, out, base_dir, part=part, max_chunks=args.max_chunks, started=STARTED)
-    if s is None:
-        print(f"search: stopped with chunks left; run the same command again to resume -> {out}")
-        return 0
-    best = s["best"]
-    b = "no gait" if best is None else (f"most stable rho {best['spectral_radius']:.4g} at "
-                                       + ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items()))
-    print(f"{cfg.model.name}: {s['n_points']} points, {s['counts'].get('converged', 0)} with a gait, "
-          f"{s['n_stable_points']} stable, {len(s['families'])} families; {b} "
-          f"({s['wall_time_s']:.0f} s) -> {out}/summary.json")
+def study(args) -> int:
+    """Run the study of ``args.command``: check, compute, report (one line printed)."""
+    module = importlib.import_module(f".studies.{COMMANDS[args.command][0]}", __package__)
+    job = module.job(args)
+    out = out_dir(args, args.command)
+    result = module.run(job, out)
+    print(module.report(job, result, out))
     return 0
 
 
@@ -262,65 +98,43 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="jaxwalk", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = _Parser(prog="jaxwalk", description=ABOUT, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
-    for name, fn, helptext in (
-        ("simulate", cmd_simulate, "walk some steps from the config's initial state"),
-        ("fixedpoint", cmd_fixedpoint, "Newton for a periodic gait; its eigenvalues"),
-    ):
-        sp = sub.add_parser(name, help=helptext)
-        sp.add_argument("config", help="TOML config (see configs/)")
-        sp.add_argument("--out", help="output folder (default out/<config>/<command>)")
-        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a config value, e.g. params.slope=0.05")
-        sp.set_defaults(fn=fn)
-    sub.choices["simulate"].add_argument("--steps", type=int, help="number of steps (overrides simulate.steps)")
-    sp = sub.add_parser("continue", help="continue the gait in one parameter; bifurcation picture")
-    sp.add_argument("config")
-    sp.add_argument("--param", required=True, help="a params field, e.g. gamma or slope")
-    sp.add_argument("--from", dest="start", type=float, required=True)
-    sp.add_argument("--to", dest="stop", type=float, required=True)
-    sp.add_argument("--points", type=int, default=21, help="nominal number of points (default 21)")
-    sp.add_argument("--out", help="output folder (default out/<config>/continue)")
-    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    sp.set_defaults(fn=cmd_continue)
-    sp = sub.add_parser("reproduce", help="the paper's biped beside the paper: figures and REPRODUCTION.md")
-    sp.add_argument("config", nargs="?", default="configs/paper_original.toml")
-    sp.add_argument("--out", help="output folder (default out/<config>/reproduce)")
-    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    sp.add_argument("--gamma-to", type=float, default=0.04, help="end of the gamma branch (default 0.04)")
-    sp.add_argument("--points", type=int, default=9, help="nominal points on the branch (default 9)")
-    sp.add_argument("--steps", type=int, default=10, help="steps to walk from the initial condition")
-    sp.set_defaults(fn=cmd_reproduce)
-    sp = sub.add_parser("optimize", help="tune gains and physical constants with optax ([optimize] table)")
-    sp.add_argument("config")
-    sp.add_argument("--out", help="output folder (default out/<config>/optimize)")
-    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    sp.add_argument("--verify-steps", type=int, default=50,
-                    help="steps walked when re-simulating the final gait from scratch (default 50; 0: none)")
-    sp.set_defaults(fn=cmd_optimize)
-    for name, fn, helptext, part in (
-        ("basin", cmd_basin, "basins of attraction: 2-D slices, survival curve ([basin] table)",
-         "split a run over independent jobs; the one that finds no chunk missing writes the outputs"),
-        ("search", cmd_search, "batched Newton over a box of parameters: where gaits exist, are stable, "
-         "and their families ([search] table)", "of each pass; rerun once every part is done to go on"),
-    ):
-        sp = sub.add_parser(name, help=helptext)
-        sp.add_argument("config")
-        sp.add_argument("--out", help=f"output folder (default out/<config>/{name}); rerun to resume")
-        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-        sp.add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
-        sp.add_argument("--part", metavar="K/P", help=f"run only the chunks i with i mod P = K ({part})")
-        sp.set_defaults(fn=fn)
-    sp = sub.add_parser("params", help="list a model's parameters: default, allowed range, meaning and unit")
-    sp.add_argument("model")
-    sp.set_defaults(fn=cmd_params)
-    for sp in sub.choices.values():
-        sp.add_argument("--quiet", action="store_true", help="no progress on stderr (errors and warnings only)")
+    sp = {name: sub.add_parser(name, help=helptext) for name, (_, helptext) in COMMANDS.items()}
+    for name, p in sp.items():
+        p.add_argument("config", **({"nargs": "?", "default": "configs/paper_original.toml"} if name == "reproduce"
+                                    else {"help": "TOML config (see configs/)"}))
+        p.add_argument("--out", help=f"output folder (default out/<config>/{name})"
+                                     + ("; rerun to resume" if name in RESUMABLE else ""))
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a config value, e.g. params.slope=0.05")
+        p.set_defaults(fn=study)
+    sp["simulate"].add_argument("--steps", type=int, help="number of steps (overrides simulate.steps)")
+    c = sp["continue"]
+    c.add_argument("--param", required=True, help="a params field, e.g. gamma or slope")
+    c.add_argument("--from", dest="start", type=float, required=True)
+    c.add_argument("--to", dest="stop", type=float, required=True)
+    c.add_argument("--points", type=int, default=21, help="nominal number of points (default 21)")
+    r = sp["reproduce"]
+    r.add_argument("--gamma-to", type=float, default=0.04, help="end of the gamma branch (default 0.04)")
+    r.add_argument("--points", type=int, default=9, help="nominal points on the branch (default 9)")
+    r.add_argument("--steps", type=int, default=10, help="steps to walk from the initial condition")
+    sp["optimize"].add_argument("--verify-steps", type=int, default=50,
+                                help="steps walked when re-simulating the final gait from scratch (default 50; 0: none)")
+    for name, what in (("basin", "split a run over independent jobs; the one that finds no chunk missing writes "
+                                 "the outputs"),
+                       ("search", "of each pass; rerun once every part is done to go on")):
+        sp[name].add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
+        sp[name].add_argument("--part", metavar="K/P", help=f"run only the chunks i with i mod P = K ({what})")
+    p = sub.add_parser("params", help="list a model's parameters: default, allowed range, meaning and unit")
+    p.add_argument("model")
+    p.set_defaults(fn=cmd_params)
+    for p in sub.choices.values():
+        p.add_argument("--quiet", action="store_true", help="no progress on stderr (errors and warnings only)")
     return ap
 
 
-def _compilation_cache():
+def compilation_cache():
     """Keep every compiled program on disk, however fast it compiled (a run has
     a hundred small ones besides the step map): ``$JAXWALK_CACHE`` (default
     ``~/.cache/jaxwalk/xla``; empty: off)."""
@@ -342,8 +156,9 @@ def _terminate(signum, frame):
 
 
 def main(argv=None) -> int:
-    global STARTED
-    STARTED = time.time()
+    from . import studies
+
+    studies.STARTED = time.time()
     args = parser().parse_args(argv)
     if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         try:

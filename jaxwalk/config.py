@@ -11,9 +11,9 @@ A config names a zoo model and gives (all optional but ``model``)::
     [solver]      # method, rtol, atol, event_tol, max_steps, arm_time, failure_tol
     [simulate]    # steps
     [fixedpoint]  # tol, max_iter
-    [optimize]    # read by `jaxwalk optimize` (jaxwalk.optimize)
-    [basin]       # read by `jaxwalk basin` (jaxwalk.basin)
-    [search]      # read by `jaxwalk search` (jaxwalk.search)
+    [optimize]    # read by `jaxwalk optimize` (jaxwalk.problem)
+    [basin]       # read by `jaxwalk basin` (jaxwalk.studies.basin)
+    [search]      # read by `jaxwalk search` (jaxwalk.studies.search)
 
 ``--set key.sub=value`` overrides (``value`` is read as TOML, else as a string).
 Every problem raises :class:`ConfigError` naming the field. :func:`check` needs no
@@ -53,7 +53,7 @@ SECTIONS = {
     },
 }
 MAX_RATE = 100.0  # |angular rate| bound of [initial] and [start], rad/s
-# Tables a command validates itself (jaxwalk.optimize, jaxwalk.basin, jaxwalk.search): kept as given.
+# Tables a command validates itself (jaxwalk.problem, jaxwalk.studies.basin, jaxwalk.studies.search): kept as given.
 COMMAND_TABLES = ("optimize", "basin", "search")
 TOP = {"model", "description", "options", "params", "initial", "start", *SECTIONS, *COMMAND_TABLES}
 
@@ -124,26 +124,48 @@ class Config:
         return [d for d, _ in self.schema["domains"]].index(s["domain"]), jnp.array(s["state"])
 
 
-def _number(where: str, v, kind: str):
+# The validation kit: every check of a config, a table or an argument goes through
+# these, so every bad input reads ``field: problem, got value``.
+
+
+def number(where: str, v, kind: str = "float", lo=None, hi=None, open_lo: bool = True):
+    """``v`` if it is a finite number (``kind="int"``: an integer) in the range ``(lo, hi]``
+    (``[lo, hi]`` if not ``open_lo``; ``None``: unbounded); else :class:`ConfigError`."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(f"{where}: expected a number, got {type(v).__name__} {v!r}")
     if kind == "int" and not isinstance(v, int):
         raise ConfigError(f"{where}: expected an integer, got {v!r}")
     if not math.isfinite(v):
         raise ConfigError(f"{where}: must be finite, got {v!r}")
+    if lo is not None and (v <= lo if open_lo else v < lo) or hi is not None and v > hi:
+        lo_s = "-inf" if lo is None else lo
+        raise ConfigError(f"{where}: must be in {'(' if open_lo else '['}{lo_s}, {hi if hi is not None else 'inf'}], got {v}")
     return v
 
 
-def _table(where: str, v) -> dict:
+def choice(where: str, v, options):
+    """``v`` if it is one of ``options``."""
+    if v not in options:
+        raise ConfigError(f"{where}: must be one of {', '.join(options)}, got {v!r}")
+    return v
+
+
+def table(where: str, v) -> dict:
+    """``v`` if it is a table."""
     if not isinstance(v, dict):
         raise ConfigError(f"{where}: expected a table, got {type(v).__name__} {v!r}")
     return v
 
 
-def _unknown(where: str, keys, allowed):
-    extra = sorted(set(keys) - set(allowed))
+def keys_of(where: str, t, allowed) -> dict:
+    """``t`` if it is a table whose keys are all ``allowed`` (``where = ""``: the
+    config's top level)."""
+    table(where or "config", t)
+    extra = sorted(set(t) - set(allowed))
     if extra:
-        raise ConfigError(f"{where}{extra[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+        names = sorted(allowed) if isinstance(allowed, (set, frozenset)) else list(allowed)  # else as given
+        raise ConfigError(f"{where}{'.' if where else ''}{extra[0]}: unknown key (allowed: {', '.join(names)})")
+    return t
 
 
 def in_bounds(where: str, v: float, s: dict) -> float:
@@ -156,58 +178,29 @@ def in_bounds(where: str, v: float, s: dict) -> float:
     return v
 
 
-def number(where, v, kind="float", lo=None, hi=None, open_lo=True):
-    """``v`` if it is a finite number (``kind="int"``: an integer) in the range ``(lo, hi]``
-    (``[lo, hi]`` if not ``open_lo``; ``None``: unbounded)."""
-    ok = (isinstance(v, int) if kind == "int" else isinstance(v, (int, float))) and not isinstance(v, bool)
-    if not ok or not math.isfinite(v):
-        raise ConfigError(f"{where}: expected {'an integer' if kind == 'int' else 'a finite number'}, got {v!r}")
-    if lo is not None and (v <= lo if open_lo else v < lo) or hi is not None and v > hi:
-        lo_s = "-inf" if lo is None else lo
-        raise ConfigError(f"{where}: must be in {'(' if open_lo else '['}{lo_s}, {hi if hi is not None else 'inf'}], got {v}")
-    return v
-
-
-def keys_of(where, table, allowed):
-    """``ConfigError`` unless ``table`` is a table whose keys are all ``allowed``."""
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table, got {table!r}")
-    extra = sorted(set(table) - set(allowed))
-    if extra:
-        raise ConfigError(f"{where}.{extra[0]}: unknown key (allowed: {', '.join(allowed)})")
-
-
 def _params(spec: dict, table: dict) -> dict:
-    _unknown("params.", table, spec)
+    keys_of("params", table, spec)
     values = {}
     for name, s in spec.items():
-        values[name] = in_bounds(f"params.{name}", float(_number(f"params.{name}", table.get(name, s["default"]), "float")), s)
+        values[name] = in_bounds(f"params.{name}", float(number(f"params.{name}", table.get(name, s["default"]))), s)
     return values
 
 
 def _section(name: str, table: dict) -> dict:
     spec = SECTIONS[name]
-    _unknown(f"{name}.", table, spec)
+    keys_of(name, table, spec)
     out = {}
     for key, (kind, default, rng) in spec.items():
-        v = table.get(key, default)
-        where = f"{name}.{key}"
-        if kind == "choice":
-            if v not in rng:
-                raise ConfigError(f"{where}: must be one of {', '.join(rng)}, got {v!r}")
-        else:
-            v = _number(where, v, kind)
-            lo, hi = rng
-            if not (lo < v <= hi if kind == "float" else lo <= v <= hi):
-                raise ConfigError(f"{where}: must be in {'(' if kind == 'float' else '['}{lo}, {hi}], got {v}")
-        out[key] = v
+        v, where = table.get(key, default), f"{name}.{key}"
+        out[key] = (choice(where, v, rng) if kind == "choice"
+                    else number(where, v, kind, *rng, open_lo=kind == "float"))
     return out
 
 
 def _options(allowed, table: dict) -> dict:
     """Structural switches of the model (keyword arguments of its ``build``), e.g.
     ``[options] ground_checks = true`` for the biped."""
-    _unknown("options.", table, allowed)
+    keys_of("options", table, allowed)
     for k, v in table.items():
         if not isinstance(v, bool):
             raise ConfigError(f"options.{k}: expected true or false, got {v!r}")
@@ -216,7 +209,7 @@ def _options(allowed, table: dict) -> dict:
 
 def _coordinate(where: str, v, angle: bool) -> float:
     """A state entry: an angle in (-pi, pi] or a rate within +-MAX_RATE rad/s."""
-    v = float(_number(where, v, "float"))
+    v = float(number(where, v))
     if angle and not -math.pi < v <= math.pi:
         raise ConfigError(f"{where}: an angle must lie in (-pi, pi], got {v} rad")
     if not angle and abs(v) > MAX_RATE:
@@ -227,17 +220,15 @@ def _coordinate(where: str, v, angle: bool) -> float:
 def _start(schema: dict, raw: dict):
     if "start" not in raw:
         return None
-    table = _table("start", raw["start"])
-    _unknown("start.", table, ("domain", "state"))
+    t = keys_of("start", raw["start"], ("domain", "state"))
     domains = dict(schema["domains"])
-    if table.get("domain") not in domains:
-        raise ConfigError(f"start.domain: must be one of {', '.join(domains)}, got {table.get('domain')!r}")
-    coords = domains[table["domain"]]
+    choice("start.domain", t.get("domain"), tuple(domains))
+    coords = domains[t["domain"]]
     n = len(coords)
-    state = table.get("state")
+    state = t.get("state")
     if not isinstance(state, list) or len(state) != 2 * n:
         raise ConfigError(f"start.state: expected a list of {2 * n} numbers (q then qd of {', '.join(coords)})")
-    return {"domain": table["domain"],
+    return {"domain": t["domain"],
             "state": [_coordinate(f"start.state[{k}]", v, k < n) for k, v in enumerate(state)]}
 
 
@@ -245,8 +236,7 @@ def check(raw: dict) -> dict:
     """A config given as a dict (as read from TOML), checked against its model's
     :func:`jaxwalk.models.schema` without importing JAX: the clean config as plain
     data (defaults filled in). Raises :class:`ConfigError`."""
-    _table("config", raw)
-    _unknown("", raw, TOP)
+    keys_of("", raw, TOP)
     if "model" not in raw:
         raise ConfigError(f"model: missing (one of {', '.join(models.NAMES)})")
     if not isinstance(raw["model"], str):
@@ -255,24 +245,24 @@ def check(raw: dict) -> dict:
         schema = models.schema(raw["model"])
     except ValueError as e:
         raise ConfigError(f"model: {e}") from None
-    params = _params(schema["params"], _table("params", raw.get("params", {})))
-    options = _options(schema["options"], _table("options", raw.get("options", {})))
+    params = _params(schema["params"], table("params", raw.get("params", {})))
+    options = _options(schema["options"], table("options", raw.get("options", {})))
     names = schema["section"]
-    init = _table("initial", raw.get("initial", {}))
+    init = table("initial", raw.get("initial", {}))
     if init:
-        _unknown("initial.", init, names)
+        keys_of("initial", init, names)
         missing = [n for n in names if n not in init]
         if missing:
             raise ConfigError(f"initial.{missing[0]}: missing (the section needs {', '.join(names)})")
     init = {n: _coordinate(f"initial.{n}", init.get(n, schema["guess"][n]), n in schema["angles"]) for n in names}
     start = _start(schema, raw)
-    settings = {s: _section(s, _table(s, raw.get(s, {}))) for s in SECTIONS}
+    settings = {s: _section(s, table(s, raw.get(s, {}))) for s in SECTIONS}
     if "description" in raw and not isinstance(raw["description"], str):
         raise ConfigError("description: expected a string")
     clean = {"model": raw["model"], "options": options, "params": params, "initial": init, **settings}
     for t in COMMAND_TABLES:
         if t in raw:
-            clean[t] = _table(t, raw[t])
+            clean[t] = table(t, raw[t])
     if start is not None:
         clean["start"] = start
     return clean
@@ -281,22 +271,6 @@ def check(raw: dict) -> dict:
 def from_dict(raw: dict) -> Config:
     """Validate a config given as a dict (as read from TOML)."""
     return Config(check(raw))
-
-
-def check_continuation(cfg: Config, name: str, start: float, stop: float, points: int):
-    """``ConfigError`` unless ``--param name --from start --to stop --points points`` make sense."""
-    spec = cfg.schema["params"]
-    if name not in spec:
-        raise ConfigError(f"--param {name}: not a parameter of {cfg.model_name} (one of {', '.join(spec)})")
-    for label, v in (("--from", start), ("--to", stop)):
-        s = spec[name]
-        if not math.isfinite(v) or (s["lo"] is not None and v < s["lo"]) or (s["hi"] is not None and v > s["hi"]):
-            raise ConfigError(f"{label} {v}: outside the range of params.{name} ({s['lo']}, {s['hi']}]")
-    if start == stop:
-        raise ConfigError("--from and --to must differ")
-    if not 2 <= points <= 10_000:
-        raise ConfigError(f"--points: must be in [2, 10000], got {points}")
-
 
 
 def apply_set(raw: dict, assignment: str) -> dict:

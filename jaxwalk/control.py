@@ -23,6 +23,7 @@ correction; its ``enter(t0, dyn, p)`` gives the correction's ``lambda_0`` (which
 :func:`~jaxwalk.hybrid.domain.mechanical` stores as ``entry.memory``).
 """
 
+import abc
 from collections.abc import Callable
 
 import equinox as eqx
@@ -37,7 +38,20 @@ def _gain(p, name):
     return getattr(p, name)
 
 
-class ControlledSymmetries(eqx.Module):
+class AbstractLaw(eqx.Module):
+    """A control law (abstract): subclass it, give the gains' parameter names as
+    static string fields, and define ``__call__``. The laws below are final."""
+
+    @abc.abstractmethod
+    def __call__(self, t, dyn, entry, p):
+        """**Arguments:** ``t`` time; ``dyn`` the domain's manipulator at the current
+        state; ``entry`` the domain's :class:`~jaxwalk.hybrid.domain.Entry`; ``p``
+        the parameter pytree.
+
+        **Returns:** the inputs ``u``, shape ``(m,)`` (the domain's ``B`` columns)."""
+
+
+class ControlledSymmetries(AbstractLaw):
     """Eq. 11: ``u = B^-1 (N(q) - N(q + gamma 1))`` — the closed loop is the flow of
     the shaped Lagrangian ``T - V(q + gamma 1)`` (walking "down a slope" gamma).
     Needs ``B`` square and invertible (full actuation)."""
@@ -51,7 +65,7 @@ class ControlledSymmetries(eqx.Module):
         return jnp.linalg.solve(dyn.B, dN)
 
 
-class PartialControlledSymmetries(eqx.Module):
+class PartialControlledSymmetries(AbstractLaw):
     """Eq. 12: shape only the coordinates ``coordinates`` with the inputs ``inputs``
     (the square block ``B[coordinates, inputs]``), the other inputs get nothing:
 
@@ -78,7 +92,7 @@ class PartialControlledSymmetries(eqx.Module):
         return jnp.zeros(dyn.B.shape[1]).at[i].set(jnp.linalg.solve(Ba, dN))
 
 
-class SpringDamper(eqx.Module):
+class SpringDamper(AbstractLaw):
     """Eq. 13 on the joints ``joints_at`` (indices into the domain's inputs):
     ``u_j = -k (Theta_j - Theta_0) - c Thetadot_j``. ``joints(q, p) -> (m,)`` must
     be the domain's relative joint angles (the same function that defines ``B``),
@@ -98,7 +112,7 @@ class SpringDamper(eqx.Module):
         return jnp.zeros(dyn.B.shape[1]).at[j].set(torque)
 
 
-class ScuffingPrevention(eqx.Module):
+class ScuffingPrevention(AbstractLaw):
     """Eq. 15: a torque ``sign * alpha exp(-rho h(q))`` at input ``joint``, where
     ``height(q, p)`` is the swing toe height and ``sign`` is chosen by the model so
     that the torque lifts the toe (dorsiflexion)."""
@@ -177,8 +191,13 @@ class Control(eqx.Module):
     """A domain's control: the sum of its laws, plus an optional correction
     (:class:`LambdaZeroing`) that sees that sum as a known input."""
 
-    laws: tuple[Callable, ...]
+    laws: tuple[AbstractLaw, ...]
     correction: LambdaZeroing | None = None
+
+    def __check_init__(self):
+        for law in self.laws:
+            if not isinstance(law, AbstractLaw):
+                raise TypeError(f"Control: {type(law).__name__} is not a control law (subclass jaxwalk.control.AbstractLaw)")
 
     def base(self, t, dyn, entry, p):
         """The sum of the laws (without the correction)."""

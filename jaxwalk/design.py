@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import optax
 
 from .analysis.fixedpoint import linearise
-from .analysis.sensitivity import QUANTITIES, fixed_point, quantities
+from .analysis.sensitivity import known_quantities, fixed_point, quantities
 from .params import replace
 from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
 from .simulate import step
@@ -89,7 +89,7 @@ def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, spectral=T
     spectral radius, whose derivative is second order). The compiled program
     depends on the model, the tuned names, the solver and ``samples`` only:
     objectives, targets, weights, bounds and start values are data."""
-    every = tuple(k for k in QUANTITIES(model) if spectral or k != "spectral_radius")
+    every = tuple(k for k in known_quantities(model) if spectral or k != "spectral_radius")
 
     def f(u_):
         p = _at(p0, names, lo, hi, u_)

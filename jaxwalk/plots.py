@@ -243,13 +243,12 @@ def phase(model, segments, path, title="Fig. 5: phase portraits"):
     plt.close(fig)
 
 
-def multipliers(model, p, solver, info, path, n=80):
-    """Fig. 6: the domain timeline, the contact multipliers and the ankle inputs."""
-    from .simulate import trajectory
-
+def multipliers(model, samples, path):
+    """Fig. 6: the domain timeline, the contact multipliers and the ankle inputs;
+    ``samples``: ``[(domain index, ts, {"u", "lambda", "virtual_heel"?})]`` along a step."""
     fig, (axd, axl, axu) = plt.subplots(3, 1, figsize=(9, 7), sharex=True,
                                         gridspec_kw={"height_ratios": [1, 3, 3]})
-    for i, ts, xs, out in trajectory(model, info, p, solver, n):
+    for i, ts, out in samples:
         name = model.domains[i].name
         c = f"C{i % 10}"
         axd.axvspan(ts[0], ts[-1], color=c, alpha=0.5)
@@ -315,15 +314,13 @@ def basin_slice(xs, ys, outcome, survived, outcome_names, labels, star, steps, p
     plt.close(fig)
 
 
-def survival_curve(radii, counts, outcome_names, path, title=""):
+def survival_curve(radii, counts, ci, outcome_names, path, title=""):
     """Fraction converged against perturbation radius with its Wilson 95 % band
-    (left) and the share of every outcome (right); ``counts (radii, outcomes)``."""
-    from .basin import wilson
-
-    counts = np.asarray(counts)
+    (left) and the share of every outcome (right); ``counts (radii, outcomes)``,
+    ``ci (radii, 2)`` the band."""
+    counts, ci = np.asarray(counts), np.asarray(ci)
     n = counts.sum(axis=1)
     frac = counts[:, 0] / n
-    ci = np.array([wilson(int(k), int(m)) for k, m in zip(counts[:, 0], n)])
     fig, (ax, axs) = plt.subplots(1, 2, figsize=(11, 4.2))
     ax.fill_between(radii, ci[:, 0], ci[:, 1], color="C2", alpha=0.3, label="Wilson 95 % CI")
     ax.plot(radii, frac, "o-", color="C2", label="converged")

@@ -4,10 +4,9 @@ the design (box coordinates, the objective and its gradient) are
 :mod:`jaxwalk.design`.
 """
 
-import math
 from dataclasses import dataclass
 
-from .config import ConfigError
+from .config import ConfigError, choice, keys_of, number
 
 KINDS = ("value", "target", "below", "above")
 SCHEDULES = ("constant", "cosine", "exponential")
@@ -20,7 +19,7 @@ OPTIMISERS = ("adabelief", "adadelta", "adafactor", "adagrad", "adam", "adamax",
 
 def quantity_docs(cfg) -> dict:
     """``{quantity: description}`` a gait of ``cfg``'s model (with its options) has
-    (:func:`jaxwalk.analysis.sensitivity.QUANTITIES`, read from the schema)."""
+    (:func:`jaxwalk.analysis.sensitivity.known_quantities`, read from the schema)."""
     key = ",".join(k for k, v in sorted(cfg.raw["options"].items()) if v)
     return cfg.schema["quantities"][key]
 
@@ -51,16 +50,8 @@ class Problem:
     until: tuple[tuple[str, float, float], ...] = ()  # stop once an accepted gait meets these
 
 
-def _float(where, v, lo=-math.inf, hi=math.inf):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-        raise ConfigError(f"{where}: expected a finite number in [{lo}, {hi}], got {v!r}")
-    return float(v)
-
-
-def _choice(where, v, options):
-    if v not in options:
-        raise ConfigError(f"{where}: one of {', '.join(options)}, got {v!r}")
-    return v
+def _float(where, v, lo=None, hi=None) -> float:
+    return float(number(where, v, lo=lo, hi=hi, open_lo=False))
 
 
 def problem(cfg) -> Problem:
@@ -68,11 +59,8 @@ def problem(cfg) -> Problem:
     raw = cfg.raw.get("optimize")
     if not isinstance(raw, dict):
         raise ConfigError("optimize: the config has no [optimize] table")
-    allowed = {"tune", "objective", "require", "optimizer", "learning_rate", "schedule",
-               "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until"}
-    for k in raw:
-        if k not in allowed:
-            raise ConfigError(f"optimize.{k}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    keys_of("optimize", raw, ("tune", "objective", "require", "optimizer", "learning_rate", "schedule",
+                              "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until"))
     sp = cfg.schema["params"]
     known = {**quantity_docs(cfg), **{k: "the parameter itself" for k in raw.get("tune", {}) or {}}}
     tune = raw.get("tune")
@@ -80,7 +68,7 @@ def problem(cfg) -> Problem:
         raise ConfigError("optimize.tune: expected a table {param = [lo, hi], ...} with at least one entry")
     lo, hi = [], []
     for k, b in tune.items():
-        if k not in sp or k in ("lambda_zeroing", "fall_height"):
+        if k not in sp or not sp[k].get("tunable", True):
             raise ConfigError(f"optimize.tune.{k}: not a tunable parameter of {cfg.model_name}")
         if not isinstance(b, list) or len(b) != 2:
             raise ConfigError(f"optimize.tune.{k}: expected [lo, hi]")
@@ -101,12 +89,8 @@ def problem(cfg) -> Problem:
         w = f"optimize.objective[{i}]"
         if not isinstance(t, dict) or t.get("quantity") not in known:
             raise ConfigError(f"{w}.quantity: one of {', '.join(known)}, got {t.get('quantity') if isinstance(t, dict) else t!r}")
-        extra = set(t) - {"quantity", "weight", "kind", "target"}
-        if extra:
-            raise ConfigError(f"{w}.{sorted(extra)[0]}: unknown key")
-        kind = t.get("kind", "value")
-        if kind not in KINDS:
-            raise ConfigError(f"{w}.kind: one of {', '.join(KINDS)}, got {kind!r}")
+        keys_of(w, t, ("quantity", "weight", "kind", "target"))
+        kind = choice(f"{w}.kind", t.get("kind", "value"), KINDS)
         if kind != "value" and "target" not in t:
             raise ConfigError(f"{w}.target: needed for kind {kind!r}")
         terms.append(Term(t["quantity"], _float(f"{w}.weight", t.get("weight", 1.0)), kind,
@@ -125,22 +109,17 @@ def problem(cfg) -> Problem:
     opt = raw.get("optimizer", "adam")
     if opt not in OPTIMISERS:
         raise ConfigError(f"optimize.optimizer: not an optax optimiser jaxwalk runs: {opt!r} (one of {', '.join(OPTIMISERS)})")
-    sched = raw.get("schedule", "constant")
-    if sched not in SCHEDULES:
-        raise ConfigError(f"optimize.schedule: one of {', '.join(SCHEDULES)}, got {sched!r}")
+    sched = choice("optimize.schedule", raw.get("schedule", "constant"), SCHEDULES)
 
     def _int(k, d, lo, hi):
-        v = raw.get(k, d)
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise ConfigError(f"optimize.{k}: expected an integer in [{lo}, {hi}], got {v!r}")
-        return v
+        return number(f"optimize.{k}", raw.get(k, d), "int", lo, hi, open_lo=False)
 
     return Problem(
         tuple(tune), tuple(lo), tuple(hi), tuple(terms), _bounds("require"), opt,
         _float("optimize.learning_rate", raw.get("learning_rate", 0.02), 0.0, 10.0), sched,
         _int("iterations", 50, 0, 100_000), _int("max_halvings", 5, 0, 30),
         _float("optimize.accept_tol", raw.get("accept_tol", 1e-9), 0.0, 1.0), _int("samples", 41, 3, 10_000),
-        _choice("optimize.spectral_derivative", raw.get("spectral_derivative", "exact"), ("exact", "central")),
+        choice("optimize.spectral_derivative", raw.get("spectral_derivative", "exact"), ("exact", "central")),
         _bounds("until"),
     )
 

@@ -105,7 +105,14 @@ def _first_failure(domain: Domain, t, x, entry, p, tol) -> Array:
 
 def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     """Integrate ``domain`` from ``(t0, x0)`` until its guard, a failure or its time
-    limit. ``prior`` is the status so far: if not OK, nothing is integrated."""
+    limit.
+
+    **Arguments:** ``domain``; entry time ``t0`` (scalar) and state ``x0`` ``(2n,)``;
+    parameters ``p``; ``solver``; ``prior``: the status so far (if not ``OK``,
+    nothing is integrated and it is passed on).
+
+    **Returns:** a :class:`Flow`: exit time ``t``, exit state ``x`` ``(2n,)``, and
+    ``status`` (a code of :data:`jaxwalk.status.STEP`)."""
     t0 = jnp.asarray(t0, float)
     entry = domain.entry(t0, x0, p)
     tol = solver.failure_tol
@@ -317,9 +324,12 @@ def through(model: HybridModel, x: Array, p, solver: Solver, first: int, status)
 
 
 def step(model: HybridModel, z: Array, p, solver: Solver) -> tuple[Array, StepInfo]:
-    """The step map ``P: z -> z'`` on the Poincare section, ``(s,) -> (s,)``.
+    """The step map ``P: z -> z'`` on the Poincare section.
 
-    On failure ``z'`` is ``z`` itself and ``info.status`` names the failure.
+    **Arguments:** ``model``; section state ``z`` ``(s,)``; parameters ``p``; ``solver``.
+
+    **Returns:** ``(z', info)``: ``z'`` ``(s,)`` (on failure ``z`` itself) and the
+    step's :class:`StepInfo` (``status`` names a failure, ``durations`` per domain).
     """
     status = jnp.where(jnp.all(jnp.isfinite(z)), OK, CODE["nonfinite"])
     x = model.domains[-1].reset(model.section.embed(z, p), p)
@@ -329,8 +339,12 @@ def step(model: HybridModel, z: Array, p, solver: Solver) -> tuple[Array, StepIn
 
 @eqx.filter_jit
 def approach(model: HybridModel, first: int, x: Array, p, solver: Solver):
-    """From a state ``x`` inside domain ``first`` (not on the section) to the first
-    return to the section: ``(z, StepInfo)``; on failure ``z`` is NaN-free zeros."""
+    """From a state inside a domain (not on the section) to the first return.
+
+    **Arguments:** ``model``; ``first``: the cycle index of the domain ``x`` is in;
+    ``x`` ``(2n,)`` that domain's state; ``p``; ``solver``.
+
+    **Returns:** ``(z (s,), StepInfo)``; on failure ``z`` is zeros (NaN-free)."""
     status = jnp.where(jnp.all(jnp.isfinite(x)), OK, CODE["nonfinite"])
     x_end, info = through(model, x, p, solver, first, status)
     z = model.section.project(x_end, p)
@@ -341,14 +355,16 @@ step_jit = eqx.filter_jit(step)
 
 
 def step_map(model: HybridModel, p, solver: Solver):
-    """``z -> P(z)`` alone (for ``jacfwd``, Newton, ``vmap``)."""
+    """**Returns:** the function ``z (s,) -> P(z) (s,)`` alone (for ``jacfwd``,
+    Newton, ``vmap``)."""
     return lambda z: step(model, z, p, solver)[0]
 
 
 def walk(model: HybridModel, z0: Array, p, solver: Solver, n_steps: int):
-    """Up to ``n_steps`` steps from ``z0``; stops at the first failure.
+    """Up to ``n_steps`` steps from ``z0`` ``(s,)``; stops at the first failure.
 
-    Returns the section states ``[z0, z1, ...]`` and the list of ``StepInfo``."""
+    **Returns:** ``(zs, infos)``: the section states ``[z0, z1, ...]`` (each ``(s,)``;
+    one fewer than ``infos`` if a step failed) and each step's :class:`StepInfo`."""
     zs, infos = [jnp.asarray(z0)], []
     for _ in range(n_steps):
         z, info = step_jit(model, zs[-1], p, solver)
@@ -361,8 +377,14 @@ def walk(model: HybridModel, z0: Array, p, solver: Solver, n_steps: int):
 
 def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 60):
     """Dense samples of one step, re-integrated domain by domain to the recorded
-    exit times. Returns a list (one per domain that ran) of ``(ts (n,), xs (n, 2m),
-    outputs dict of (n, ...))``."""
+    exit times.
+
+    **Arguments:** ``model``; ``info``: the step's :class:`StepInfo`; ``p``;
+    ``solver``; ``n``: samples per domain.
+
+    **Returns:** a list, one per domain that ran, of ``(i, ts (n,), xs (n, 2m),
+    outputs)``: the domain's cycle index, times, states and its outputs (a dict of
+    ``(n, ...)`` arrays)."""
     out = []
     for j, t0 in enumerate(info.t_entry):
         i = info.first + j
@@ -376,7 +398,7 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
             xs = sample_mode(model.modes, jnp.asarray(i), t0, model.modes.pad(info.x_entry[j], i), ts, p, solver)
             xs = jax.vmap(lambda x: model.modes.unpad(x, i))(xs)
         entry = domain.entry(t0, info.x_entry[j], p)
-        outs = {} if domain.outputs is None else jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
+        outs = jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
         out.append((i, ts, xs, outs))
     return out
 

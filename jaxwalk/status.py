@@ -1,30 +1,84 @@
-"""Named outcomes of a domain, a step, a walk.
+"""Named outcomes of a domain, a step, a walk; of a state's K steps (basins); of a
+lane's Newton (search).
 
-Every run ends in one of these codes (an ``int`` array, so it batches); the name
-is what summaries print. ``ok`` is the only success.
+An outcome is an ``int`` code (an array, so it batches) into an :class:`Outcomes`
+enumeration, which gives each code its name (what summaries print) and message
+(what it means). ``ok`` is the only success of a step.
 """
 
-STATUSES = (
-    "ok",  # reached the nominal guard
-    "fall",  # hip below its limit
-    "scuff",  # a free foot point went below the ground
-    "contact_pull",  # a pinned contact would have to pull (normal force < 0)
-    "slip",  # friction ratio above the friction coefficient (when enforced)
-    "tip",  # centre of pressure outside the foot (when enforced)
-    "hyperextension",  # a knee bent backwards
-    "guard_order",  # the domain's exit guard was already past on entry
-    "time_limit",  # the domain ran past its time limit
-    "solver_failed",  # the ODE solver, or the root find of a guard crossing, failed
-    "nonfinite",  # a NaN or inf appeared
+
+class Outcomes:
+    """An enumeration of named outcomes with messages (final).
+
+    **Arguments:** ``pairs``: ``(name, message)`` in code order.
+
+    ``names[c]`` / ``name(c)`` is the name of code ``c``, ``code[name]`` its code,
+    ``message(c or name)`` its meaning; ``of(other, c)`` maps a code of another
+    enumeration to this one's code of the same name.
+    """
+
+    def __init__(self, *pairs: tuple[str, str]):
+        self.names = tuple(n for n, _ in pairs)
+        self.messages = dict(pairs)
+        self.code = {n: i for i, n in enumerate(self.names)}
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def name(self, code) -> str:
+        return self.names[int(code)]
+
+    def message(self, code_or_name) -> str:
+        n = code_or_name if isinstance(code_or_name, str) else self.name(code_or_name)
+        return self.messages[n]
+
+    def of(self, other: "Outcomes", code) -> int:
+        return self.code[other.name(code)]
+
+    def table(self, other: "Outcomes"):
+        """``t`` with ``t[c] = self.of(other, c)`` for every code ``c`` of ``other``
+        whose name is one of ``self``'s (else -1): maps arrays of codes at once."""
+        import numpy as np
+
+        return np.array([self.code.get(n, -1) for n in other.names])
+
+
+STEP = Outcomes(
+    ("ok", "reached the nominal guard"),
+    ("fall", "the hip went below its limit"),
+    ("scuff", "a free foot point went below the ground"),
+    ("contact_pull", "a pinned contact would have to pull (normal force < 0)"),
+    ("slip", "the friction ratio exceeded the friction coefficient (when enforced)"),
+    ("tip", "the centre of pressure left the foot (when enforced)"),
+    ("hyperextension", "a knee bent backwards"),
+    ("guard_order", "the domain's exit guard was already past on entry"),
+    ("time_limit", "the domain ran past its time limit"),
+    ("solver_failed", "the ODE solver, or the root find of a guard crossing, failed"),
+    ("nonfinite", "a NaN or inf appeared"),
 )
-CODE = {name: i for i, name in enumerate(STATUSES)}
+_FAILURES = tuple((n, STEP.messages[n]) for n in STEP.names[1:])
+
+# How a state's K steps end (jaxwalk.batch: basins).
+BASIN = Outcomes(
+    ("converged", "walked the K steps and ended within tol of the gait"),
+    ("not_converged", "walked the K steps but ended elsewhere (another gait, a slow transient, a period-k orbit)"),
+    *_FAILURES,
+)
+
+# How a lane of the batched Newton (jaxwalk.analysis.find_gaits) ends: a gait, or why not.
+NEWTON = Outcomes(
+    ("converged", "the step from the last iterate is ok and |P(z) - z| <= tol"),
+    ("not_converged", "Newton stopped (its step criterion or max_iter) with |P(z) - z| > tol"),
+    ("singular", "dP/dz - I was singular at an iterate"),
+    ("diverged", "an iterate's step ended ok with a non-finite P(z) or dP/dz"),
+    *_FAILURES,
+)
+
+# The names used across the package (codes of STEP).
+STATUSES, CODE = STEP.names, STEP.code
 OK = CODE["ok"]
 
 
 def name(code) -> str:
-    """Status name of an integer code."""
-    return STATUSES[int(code)]
-
-# How a lane of the batched Newton (jaxwalk.analysis.find_gaits) ends: a gait, or why not.
-NEWTON_OUTCOMES = ("converged", "not_converged", "singular", "diverged") + STATUSES[1:]
-NEWTON_OUTCOME = {n: i for i, n in enumerate(NEWTON_OUTCOMES)}
+    """Status name of an integer step code."""
+    return STEP.name(code)

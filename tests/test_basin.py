@@ -15,7 +15,6 @@ import pytest
 from conftest import TIGHT, gait
 
 import jaxwalk as jw
-from jaxwalk.basin import wilson
 from jaxwalk.batch import OUTCOME, run_batch
 from jaxwalk.cli import main
 from jaxwalk.config import ConfigError, load
@@ -183,14 +182,6 @@ def test_cli_writes_summary_arrays_and_pictures(cli_run):
         assert (out / f).stat().st_size > 1000
 
 
-def test_wilson_interval_matches_scipy():
-    from scipy.stats import binomtest
-
-    for k, n in ((0, 8), (3, 8), (8, 8), (517, 1000)):
-        ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
-        np.testing.assert_allclose(wilson(k, n), (ci.low, ci.high), atol=1e-12)
-
-
 def test_interrupted_and_resumed_run_ends_with_the_same_arrays(cli_run):
     cfg, ref = str(cli_run / "basin.toml"), _arrays(cli_run / "full")
     out = cli_run / "resumed"
@@ -233,7 +224,7 @@ def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):
 
 @pytest.mark.parametrize("key, value, message", [
     ("basin.steps", "0", "basin.steps: must be in [1"),
-    ("basin.tol", "'small'", "basin.tol: expected a finite number"),
+    ("basin.tol", "'small'", "basin.tol: expected a number"),
     ("basin.batch", "1", "basin.batch: must be in [2"),
     ("basin.stop_near", "1", "basin.stop_near: expected true or false"),
     ("basin.colour", "1", "basin.colour: unknown key"),
@@ -269,7 +260,7 @@ def test_base_config_is_read_first_and_overridden_key_by_key(tmp_path):
 
 def test_shipped_basin_configs_are_valid():
     """Both at the sizes issue 5 asks for: a 100 x 100 slice, 10,000 samples."""
-    from jaxwalk.basin import spec
+    from jaxwalk.studies.basin import spec
 
     assert spec(load(ROOT / "configs" / "basin_compass.toml")).slices[0].resolution == (101, 101)
     sp = spec(load(ROOT / "configs" / "basin_paper.toml"))

@@ -50,14 +50,14 @@ def test_a_start_inside_the_cycle_approaches_the_section_first(tmp_path):
     import jaxwalk as jw
     from jaxwalk.config import from_dict
     from jaxwalk.models import kneed
-    from jaxwalk.runs import simulate
+    from jaxwalk.studies.walk import steps_of, summary_of
 
     p = kneed.Params()
     z = jnp.array([0.2879, 1.534, 1.978])
     x0 = kneed.LOCKED_DOMAIN.reset(kneed.MODEL.section.embed(z, p), p)
     cfg = from_dict({"model": "kneed", "start": {"domain": "unlocked", "state": [float(v) for v in x0]},
                      "simulate": {"steps": 1}})
-    s, infos = simulate(cfg)
+    s = summary_of(cfg, 1, steps_of(cfg, 1)[0])
     first = s["steps"][0]
     assert first["approach"] and first["status"] == "ok" and set(first["durations"]) == {"unlocked", "locked"}
     z1 = jw.simulate.step_jit(kneed.MODEL, z, p, cfg.solver)[0]

@@ -2,7 +2,7 @@
 
 import json
 
-from jaxwalk.analysis import classify
+from jaxwalk.analysis import bifurcations_between as classify
 from jaxwalk.cli import main
 
 

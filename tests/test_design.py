@@ -15,8 +15,13 @@ from jaxwalk.analysis import find_gait, fixed_point, quantities
 from jaxwalk.cli import main
 from jaxwalk.config import from_dict
 from jaxwalk.design import evaluate, problem, to_u, valid
-from jaxwalk.optimize import run
 from jaxwalk.params import replace
+from jaxwalk.studies import design
+
+
+def run(cfg, out, log=None, verify_steps=50):
+    """``jaxwalk optimize``'s numerics on ``cfg`` into ``out``: its summary."""
+    return design.run(design.Job(cfg, verify_steps), out).summary
 
 from conftest import TIGHT, gait
 

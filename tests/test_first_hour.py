@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from jaxwalk import plots
-from jaxwalk.basin import Slice, Spec, Survival, warnings_of
+from jaxwalk.studies.basin import Slice, Spec, Survival, warnings_of
 from jaxwalk.cli import main
 from jaxwalk.config import ConfigError, load
 
@@ -61,24 +61,24 @@ def test_a_bad_out_is_one_line_and_exit_2(tmp_path, capsys, where):
 
 
 def test_ctrl_c_is_one_line_exit_130_with_the_resume_hint(tmp_path, capsys, monkeypatch):
-    import jaxwalk.basin
+    import jaxwalk.studies.basin
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(jaxwalk.basin, "run", interrupted)
+    monkeypatch.setattr(jaxwalk.studies.basin, "run", interrupted)
     assert main(["basin", str(ROOT / "configs" / "basin_compass.toml"), "--out", str(tmp_path)]) == 130
     assert "rerun the same command to resume" in _one_line(capsys)
 
 
 def test_sigterm_is_one_line_and_exit_143(tmp_path):
     script = ("import os, signal, sys\n"
-              "import jaxwalk.runs as runs\n"
+              "import jaxwalk.studies.walk as walk_study\n"
               "from jaxwalk.cli import main\n"
               "def walk(*a, **k):\n"
               "    os.kill(os.getpid(), signal.SIGTERM)\n"
               "    import time; time.sleep(5)\n"
-              "runs.simulate = walk\n"
+              "walk_study.run = walk\n"
               f"sys.exit(main(['simulate', {COMPASS!r}, '--out', {str(tmp_path)!r}]))\n")
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert r.returncode == 143 and r.stderr.strip() == "jaxwalk: interrupted", r.stderr
@@ -144,7 +144,7 @@ def test_a_fully_resumed_basin_or_search_only_loads(tmp_path, monkeypatch):
     finished search runs no lane and evaluates no quantity (so compiles nothing)."""
     import jaxwalk.analysis.batched
     import jaxwalk.analysis.fixedpoint
-    import jaxwalk.search
+    import jaxwalk.studies.search
 
     base = ROOT / "configs" / "compass.toml"
     (tmp_path / "b.toml").write_text(f'base = "{base}"\n[basin]\nsteps = 5\nchunk = 8\nbatch = 8\n'
@@ -159,7 +159,7 @@ def test_a_fully_resumed_basin_or_search_only_loads(tmp_path, monkeypatch):
         raise AssertionError("a resumed run with every chunk done did work")
 
     for mod, name in ((jaxwalk.analysis.fixedpoint, "find_gait"), (jaxwalk.analysis.batched, "find_gaits"),
-                      (jaxwalk.search, "_evaluate_quantities")):
+                      (jaxwalk.studies.search, "_evaluate_quantities")):
         monkeypatch.setattr(mod, name, no)
     for cmd, cfg in (("basin", "b.toml"), ("search", "s.toml")):
         assert main([cmd, str(tmp_path / cfg), "--out", str(tmp_path / cmd), "--quiet"]) == 0
@@ -206,7 +206,7 @@ def test_angle_strip_and_bifurcation_figures_have_units_and_legends(tmp_path, fi
     from conftest import gait
 
     from jaxwalk.analysis.continuation import Branch
-    from jaxwalk.runs import segments_of
+    from jaxwalk.studies.records import segments_of
 
     m, p, g = gait("compass")
     segs, offsets = segments_of(m.MODEL, p, __import__("conftest").TIGHT, [g.info])

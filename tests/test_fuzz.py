@@ -26,7 +26,8 @@ from hypothesis import HealthCheck, event, given, settings, target  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from jaxwalk import models  # noqa: E402
-from jaxwalk.cli import MAX_STEPS, main  # noqa: E402
+from jaxwalk.cli import main  # noqa: E402
+from jaxwalk.studies.walk import MAX_STEPS  # noqa: E402
 from jaxwalk.config import SECTIONS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -84,7 +84,7 @@ def test_the_import_time_graph_has_no_cycle():
 
 
 def test_checking_every_shipped_config_imports_no_jax():
-    script = ("import glob, sys\nfrom jaxwalk.config import load\nfrom jaxwalk import basin, search, problem\n"
+    script = ("import glob, sys\nfrom jaxwalk.config import load\nfrom jaxwalk import problem\nfrom jaxwalk.studies import basin, search\n"
               "for f in sorted(glob.glob('configs/*.toml')):\n"
               "    cfg = load(f)\n"
               "    'basin' in cfg.raw and basin.spec(cfg)\n"

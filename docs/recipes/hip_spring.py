@@ -14,13 +14,13 @@ Use it from a config: ``model = "hip_spring.py"`` (a path relative to the config
 import equinox as eqx
 import jax.numpy as jnp
 
-from jaxwalk.control import Control, ControlledSymmetries
+from jaxwalk.control import AbstractLaw, Control, ControlledSymmetries
 from jaxwalk.hybrid import HybridModel, Mechanics, mechanical
 from jaxwalk.models import compass
 from jaxwalk.params import param
 
 
-class HipSpring(eqx.Module):
+class HipSpring(AbstractLaw):
     """``u = (0, -k (phi - phi0))``: a spring between the legs (``k``, ``phi0``: the
     names of the gains in the parameter pytree)."""
 

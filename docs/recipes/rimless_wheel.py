@@ -21,14 +21,14 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxwalk.hybrid import Domain, HybridModel, Section
-from jaxwalk.params import param
+from jaxwalk.params import gravity, length, param, small_angle
 
 
 class Params(eqx.Module):
     alpha: float = param(0.3, "half the angle between spokes [rad]", lo=0.0, hi=1.5)
-    slope: float = param(0.1, "ground slope, descending towards +x [rad]", lo=-0.5, hi=0.5, open_lo=False)
-    l: float = param(1.0, "spoke length [m]", lo=1e-3, hi=100.0, open_lo=False)
-    g: float = param(9.81, "gravity [m/s^2]", lo=0.0, hi=100.0)
+    slope: float = small_angle(0.1, "ground slope, descending towards +x [rad]")
+    l: float = length(1.0, "spoke length [m]")
+    g: float = gravity()
 
 
 GUESS = {"thetad": 1.5}
@@ -49,6 +49,7 @@ ROLL = Domain(
 
 MODEL = HybridModel(
     name="rimless_wheel",
+    ground_slope=lambda p: p.slope,
     domains=(ROLL,),
     section=Section(("thetad",), lambda z, p: jnp.stack([p.slope + p.alpha, z[0]]), lambda x, p: x[1:]),
     skeleton=lambda i, x, p: jnp.stack([jnp.zeros(2), p.l * _spoke(x[0]),

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from jaxwalk.analysis import find_gait
-from jaxwalk.basin import spec
+from jaxwalk.studies.basin import spec
 from jaxwalk.batch import OUTCOMES, run_batch
-from jaxwalk.cli import _compilation_cache
+from jaxwalk.cli import compilation_cache
 from jaxwalk.config import load
 
 
@@ -29,7 +29,7 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    _compilation_cache()
+    compilation_cache()
     cfg = load(a.config)
     ref = np.load(a.npz)
     b, fp = spec(cfg), cfg.settings["fixedpoint"]

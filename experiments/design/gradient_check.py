@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from jaxwalk.analysis import eigenvalues, find_gait, quantities
-from jaxwalk.cli import _compilation_cache
+from jaxwalk.cli import compilation_cache
 from jaxwalk.config import load
 from jaxwalk.design import evaluate, params_at, problem, to_u
 
@@ -30,7 +30,7 @@ def main():
     ap.add_argument("--h", type=float, default=1e-4, help="central-difference step in box units")
     ap.add_argument("--out", default=str(Path(__file__).parent / "gradient_check.json"))
     args = ap.parse_args()
-    _compilation_cache()
+    compilation_cache()
     cfg = load(args.config)
     prob = problem(cfg)
     tol = cfg.settings["fixedpoint"]["tol"]

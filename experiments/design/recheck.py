@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from jaxwalk.analysis import eigenvalues, find_gait, gait_status
-from jaxwalk.cli import _compilation_cache
+from jaxwalk.cli import compilation_cache
 from jaxwalk.config import load
 
 HERE = Path(__file__).parent
 
 
 def main(argv=None):
-    _compilation_cache()
+    compilation_cache()
     runs = [Path(a) for a in (argv if argv is not None else sys.argv[1:])] or sorted(
         d for d in HERE.iterdir() if (d / "optimized.toml").exists())
     out = []

@@ -32,11 +32,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..status import NEWTON_OUTCOME, NEWTON_OUTCOMES, OK, STATUSES
+from ..status import NEWTON, OK, STEP
 from ..simulate import step
 from .fixedpoint import newton_step, jacobian_program, usable
 
-OUTCOMES, OUTCOME = NEWTON_OUTCOMES, NEWTON_OUTCOME
+OUTCOMES, OUTCOME = NEWTON.names, NEWTON.code
 
 
 @eqx.filter_jit
@@ -112,7 +112,7 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
             st, fd = call(_screen_lanes, take)
             for j, i in enumerate(take):
                 if st[j] != OK:
-                    outcome[i], failed[i] = OUTCOME[STATUSES[int(st[j])]], fd[j]
+                    outcome[i], failed[i] = NEWTON.of(STEP, st[j]), fd[j]
                 else:
                     ready.append(i)
             if on_round is not None:
@@ -123,7 +123,7 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
             Jj, z1j, st, fd, du = (a[j] for a in out)
             J[i], z1[i], failed[i], dur[i] = Jj, z1j, fd, du
             if st != OK:
-                outcome[i] = OUTCOME[STATUSES[int(st)]]
+                outcome[i] = NEWTON.of(STEP, st)
             elif not usable(Jj, z1j, z[i], int(st)):
                 outcome[i] = OUTCOME["diverged"]
             elif last[i]:

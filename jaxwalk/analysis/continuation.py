@@ -29,7 +29,7 @@ class Branch:
     end: str  # why the branch ended: "reached" or a reason
 
 
-def _counts(ev, tol=1e-9):
+def _unit_circle_counts(ev, tol=1e-9):
     ev = np.asarray(ev)
     real = np.abs(ev.imag) < 1e-9
     return (
@@ -39,9 +39,9 @@ def _counts(ev, tol=1e-9):
     )
 
 
-def classify(ev_a, ev_b) -> list[str]:
+def bifurcations_between(ev_a, ev_b) -> list[str]:
     """Bifurcations between two consecutive points of a branch."""
-    a, b = _counts(ev_a), _counts(ev_b)
+    a, b = _unit_circle_counts(ev_a), _unit_circle_counts(ev_b)
     return [kind for kind, i, j in zip(("fold", "flip", "neimark_sacker"), a, b) if i != j]
 
 
@@ -136,7 +136,7 @@ def _assemble(branch: Branch, points_: dict, start, stop) -> Branch:
         g = points_[v]
         ev = eigenvalues(g.jacobian)
         if out.eigenvalues:
-            for kind in classify(out.eigenvalues[-1], ev):
+            for kind in bifurcations_between(out.eigenvalues[-1], ev):
                 out.bifurcations.append({"type": kind, "between": [out.values[-1], float(v)]})
         out.values.append(float(v))
         out.states.append(np.asarray(g.z))

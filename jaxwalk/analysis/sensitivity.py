@@ -7,7 +7,7 @@ differentiated by the implicit function theorem (``optimistix.ImplicitAdjoint``:
 ``fixed_point`` they are functions of ``p`` that ``jax.jacfwd`` differentiates
 (forward mode throughout: the event solves use ``diffrax.ForwardMode``).
 
-Quantities (all scalars; see :data:`QUANTITIES`): ``spectral_radius`` (of
+Quantities (all scalars; see :func:`known_quantities`): ``spectral_radius`` (of
 ``dP/dz``, by ``jacfwd``; its derivative comes from JAX's eigenvalue JVP),
 ``period``, ``step_length``, ``speed``, ``duration_<d>`` and ``share_<d>`` for
 each domain ``d``, ``margin_<failure>`` (the least value of each failure function
@@ -35,7 +35,7 @@ GENERIC = {
 }
 
 
-def QUANTITIES(model: HybridModel) -> dict[str, str]:
+def known_quantities(model: HybridModel) -> dict[str, str]:
     """``{name: description}`` of every quantity ``quantities`` can give for ``model``."""
     out = dict(GENERIC)
     for d in model.domain_names:
@@ -96,7 +96,7 @@ def samples(model: HybridModel, info, p, solver: Solver, n: int):
         entry = d.entry(t0, info.x_entry[j], p)
 
         def outputs(t, x, d=d, entry=entry):
-            o = {} if d.outputs is None else d.outputs(t, x, entry, p)
+            o = d.outputs(t, x, entry, p)
             return {**o, **{f"margin_{n}": f(t, x, entry, p) for n, f in d.failures}}
 
         out[d.name] = (ts, jax.vmap(outputs)(ts, xs))
@@ -124,7 +124,7 @@ def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
         d = model.domains[i]
         x = jax.vmap(lambda x_: modes.unpad(x_, i))(xs[j])
         entry = d.entry(info.t_entry[j], info.x_entry[j], p)
-        o = {} if d.outputs is None else jax.vmap(lambda t, x_: d.outputs(t, x_, entry, p))(ts[j], x)
+        o = jax.vmap(lambda t, x_: d.outputs(t, x_, entry, p))(ts[j], x)
         o.update({f"margin_{f}": fs[j, :, modes.failures.index(f)] for f, _ in d.failures})
         out[d.name] = (ts[j], o)
     return out
@@ -137,7 +137,7 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
     step's ``status`` and, if the spectral radius was asked for, ``eigenvalues``
     (complex, unsorted)."""
     solver = solver.replace(adjoint="forward")
-    known = QUANTITIES(model)
+    known = known_quantities(model)
     for k in names:
         if k not in known:
             raise ValueError(f"unknown gait quantity {k!r} for {model.name}; known: {', '.join(known)}")

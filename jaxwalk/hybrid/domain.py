@@ -23,19 +23,30 @@ class Entry(eqx.Module):
     memory: PyTree = None
 
 
+def _no_memory(t0, x0, p):
+    return None
+
+
+def _no_outputs(t, x, entry, p):
+    return {}
+
+
 class Domain(eqx.Module):
+    """A domain given by its functions (final). :func:`mechanical` builds the
+    Lagrangian ones."""
+
     name: str
     coordinates: tuple[str, ...]
     vector_field: Callable  # (t, x, entry, p) -> (2n,)
     guard: Callable  # (t, x, entry, p) -> scalar
     reset: Callable  # (x, p) -> state of the next domain
     failures: tuple[tuple[str, Callable], ...] = ()  # (status name, fn > 0 while fine)
-    enter: Callable | None = None  # (t0, x0, p) -> memory
-    outputs: Callable | None = None  # (t, x, entry, p) -> dict of diagnostics
+    enter: Callable = _no_memory  # (t0, x0, p) -> memory
+    outputs: Callable = _no_outputs  # (t, x, entry, p) -> dict of diagnostics
     max_duration: float = 10.0
 
     def entry(self, t0: Array, x0: Array, p) -> Entry:
-        return Entry(t0, x0, None if self.enter is None else self.enter(t0, x0, p))
+        return Entry(t0, x0, self.enter(t0, x0, p))
 
 
 def split(x: Array) -> tuple[Array, Array]:
@@ -72,8 +83,8 @@ def mechanical(
     """A domain whose flow is a Lagrangian system under a control law.
 
     ``guard`` and failures take ``(t, x, entry, p)``; ``control`` is ``None``
-    (passive) or an object with ``__call__(t, dyn, entry, p) -> u`` and
-    optionally ``enter(t0, dyn, p) -> memory`` (see :mod:`jaxwalk.control`).
+    (passive) or a :class:`jaxwalk.control.Control` (its laws' sum plus an optional
+    correction, whose ``enter(t0, dyn, p)`` is the domain's entry memory).
     ``diagnostics``, if given, is ``(t, x, entry, p, dyn, u, qdd, lam) -> dict``;
     its entries are added to the domain's outputs (e.g. ground reactions).
     """
@@ -98,8 +109,8 @@ def mechanical(
             out.update(diagnostics(t, x, entry, p, dyn, u, qdd, lam))
         return out
 
-    enter = None
-    if control is not None and hasattr(control, "enter"):
+    enter = _no_memory
+    if control is not None and control.correction is not None:
 
         def enter(t0, x0, p):
             q, qd = split(x0)

@@ -37,6 +37,10 @@ class Measures(eqx.Module):
         return self.fn(samples, info, p)
 
 
+def _level(p):
+    return 0.0
+
+
 class HybridModel(eqx.Module):
     """A walker: its cycle of domains, its section, and what plots need.
     ``weight(p)`` (m g, for the cost of transport) and ``measures`` are optional."""
@@ -49,6 +53,11 @@ class HybridModel(eqx.Module):
     weight: Callable | None = None  # p -> total weight m g [N]
     measures: Measures | None = None
     modes: Modes | None = None  # the domains as one table: the step is one small program
+    ground_slope: Callable = _level  # p -> the ground's slope [rad], descending towards +x (pictures)
+
+    def slope(self, p) -> float:
+        """The ground's slope under parameters ``p`` [rad] (0: level)."""
+        return float(self.ground_slope(p))
 
     @property
     def domain_names(self) -> tuple[str, ...]:

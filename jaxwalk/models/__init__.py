@@ -72,7 +72,7 @@ def derive(name: str) -> dict:
     """The schema of model ``name``, read off the imported model (imports JAX)."""
     import itertools
 
-    from ..analysis.sensitivity import QUANTITIES
+    from ..analysis.sensitivity import known_quantities
     from ..params import specs
 
     module = get(name)
@@ -82,13 +82,14 @@ def derive(name: str) -> dict:
     quantities = {}  # per set of options switched on ("" for none), e.g. "ground_checks"
     for on in itertools.product((False, True), repeat=len(options)):
         built = module.build(**dict(zip(options, on))) if options else model
-        quantities[",".join(o for o, v in zip(options, on) if v)] = QUANTITIES(built)
+        quantities[",".join(o for o, v in zip(options, on) if v)] = known_quantities(built)
     positions = {c for d in model.domains for c in d.coordinates}
     plain = lambda v: None if v is None else float(v)  # noqa: E731
     return {
         "source": _source_hash(name),
         "params": {n: {"default": float(s["default"]), "doc": s["doc"], "lo": plain(s["lo"]),
-                       "hi": plain(s["hi"]), "open_lo": bool(s["open_lo"])}
+                       "hi": plain(s["hi"]), "open_lo": bool(s["open_lo"]),
+                       "tunable": bool(s.get("tunable", True))}
                    for n, s in specs(module.Params).items()},
         "section": list(model.section.coordinates),
         "angles": [c for c in model.section.coordinates if c in positions],

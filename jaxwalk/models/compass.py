@@ -21,18 +21,18 @@ import jax.numpy as jnp
 from ..control import Control, ControlledSymmetries
 from ..hybrid import HybridModel, Mechanics, Section, impact_reset, mechanical
 from ..mechanics import PointMasses, unit
-from ..params import param
+from ..params import fall_height, gravity, length, mass, param, small_angle
 
 
 class Params(eqx.Module):
-    hip_mass: float = param(10.0, "hip mass mH [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    leg_mass: float = param(5.0, "mass m of each leg [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    a: float = param(0.5, "leg mass distance above the foot [m]", lo=1e-3, hi=100.0, open_lo=False)
-    b: float = param(0.5, "leg mass distance below the hip [m]", lo=1e-3, hi=100.0, open_lo=False)
-    slope: float = param(0.0523598775598, "ground slope, descending towards +x [rad]", lo=-0.5, hi=0.5, open_lo=False)
+    hip_mass: float = mass(10.0, "hip mass mH [kg]")
+    leg_mass: float = mass(5.0, "mass m of each leg [kg]")
+    a: float = length(0.5, "leg mass distance above the foot [m]")
+    b: float = length(0.5, "leg mass distance below the hip [m]")
+    slope: float = small_angle(0.0523598775598, "ground slope, descending towards +x [rad]")
     gamma: float = param(0.0, "controlled-symmetries shift gamma [rad] (0: passive)", lo=-0.5, hi=0.5, open_lo=False)
-    g: float = param(9.81, "gravity [m/s^2]", lo=0.0, hi=100.0)
-    fall_height: float = param(0.5, "fall when the hip is below this fraction of l", lo=0.0, hi=1.0)
+    g: float = gravity()
+    fall_height: float = fall_height()
 
 
 GUESS = {"th_st": 0.32, "thd_st": 1.5, "thd_sw": 1.8}
@@ -99,6 +99,7 @@ def _embed(z, p):
 
 MODEL = HybridModel(
     name="compass",
+    ground_slope=lambda p: p.slope,
     domains=(SINGLE_SUPPORT,),
     section=Section(("th_st", "thd_st", "thd_sw"), _embed, lambda x, p: x[jnp.array([0, 2, 3])]),
     skeleton=lambda i, x, p: jnp.stack([jnp.zeros(2), _points(x[:2], p)[0], swing_foot(x[:2], p)]),

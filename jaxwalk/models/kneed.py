@@ -20,21 +20,21 @@ import jax.numpy as jnp
 from ..control import Control, ControlledSymmetries
 from ..hybrid import HybridModel, Mechanics, Section, impact_reset, mechanical
 from ..mechanics import PointMasses, unit
-from ..params import param
+from ..params import fall_height, gravity, length, mass, param, small_angle
 
 
 class Params(eqx.Module):
-    hip_mass: float = param(0.5, "hip mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    thigh_mass: float = param(0.5, "thigh mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    shank_mass: float = param(0.05, "shank mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    a1: float = param(0.375, "shank mass distance above the foot [m]", lo=1e-3, hi=100.0, open_lo=False)
-    b1: float = param(0.125, "shank mass distance below the knee [m]", lo=1e-3, hi=100.0, open_lo=False)
-    a2: float = param(0.175, "thigh mass distance above the knee [m]", lo=1e-3, hi=100.0, open_lo=False)
-    b2: float = param(0.325, "thigh mass distance below the hip [m]", lo=1e-3, hi=100.0, open_lo=False)
-    slope: float = param(0.05, "ground slope, descending towards +x [rad]", lo=-0.5, hi=0.5, open_lo=False)
+    hip_mass: float = mass(0.5, "hip mass [kg]")
+    thigh_mass: float = mass(0.5, "thigh mass [kg]")
+    shank_mass: float = mass(0.05, "shank mass [kg]")
+    a1: float = length(0.375, "shank mass distance above the foot [m]")
+    b1: float = length(0.125, "shank mass distance below the knee [m]")
+    a2: float = length(0.175, "thigh mass distance above the knee [m]")
+    b2: float = length(0.325, "thigh mass distance below the hip [m]")
+    slope: float = small_angle(0.05, "ground slope, descending towards +x [rad]")
     gamma: float = param(0.0, "controlled-symmetries shift gamma [rad] (0: passive)", lo=-0.5, hi=0.5, open_lo=False)
-    g: float = param(9.81, "gravity [m/s^2]", lo=0.0, hi=100.0)
-    fall_height: float = param(0.5, "fall when the hip is below this fraction of l", lo=0.0, hi=1.0)
+    g: float = gravity()
+    fall_height: float = fall_height()
 
 
 GUESS = {"th_st": 0.29, "thd_st": 1.5, "thd_sw": 2.0}
@@ -132,6 +132,7 @@ def _skeleton(i, x, p):
 
 MODEL = HybridModel(
     name="kneed",
+    ground_slope=lambda p: p.slope,
     domains=(UNLOCKED_DOMAIN, LOCKED_DOMAIN),
     section=Section(
         ("th_st", "thd_st", "thd_sw"),

@@ -84,16 +84,16 @@ from ..hybrid import (HybridModel, Measures, Mechanics, Modes, Section, coordina
                       mechanical, plastic_impact)
 from ..hybrid.domain import closed_loop, split
 from ..mechanics import PointMasses, point_mass_terms, point_velocity_derivative, unit
-from ..params import param
+from ..params import fall_height, gravity, mass, param, small_angle
 
 HALF_PI = jnp.pi / 2
 
 
 class Params(eqx.Module):
-    M: float = param(0.5, "hip mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    m_t: float = param(0.5, "thigh mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    m_c: float = param(0.05, "calf mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
-    m_f: float = param(0.0025, "foot mass [kg]", lo=1e-4, hi=1e4, open_lo=False)
+    M: float = mass(0.5, "hip mass [kg]")
+    m_t: float = mass(0.5, "thigh mass [kg]")
+    m_c: float = mass(0.05, "calf mass [kg]")
+    m_f: float = mass(0.0025, "foot mass [kg]")
     l: float = param(1.0, "leg length, hip to ankle [m] (thigh and calf l/2 each)", lo=1e-2, hi=100.0, open_lo=False)
     l_t: float = param(0.175, "thigh mass distance above the knee [m]", lo=0.0, hi=100.0, open_lo=False)
     l_c: float = param(0.375, "calf mass distance above the ankle [m]", lo=0.0, hi=100.0, open_lo=False)
@@ -101,8 +101,8 @@ class Params(eqx.Module):
     r_t: float = param(0.15, "toe distance ahead of the ankle along the foot [m]", lo=0.0, hi=100.0, open_lo=False)
     r_f: float = param(0.05, "foot mass distance ahead of the ankle [m]", lo=0.0, hi=100.0, open_lo=False)
     r_a: float = param(0.05, "ankle height above the sole [m]", lo=0.0, hi=100.0, open_lo=False)
-    g: float = param(9.81, "gravity [m/s^2]", lo=0.0, hi=100.0)
-    gamma: float = param(0.08, "controlled-symmetries shift gamma [rad]", lo=-0.5, hi=0.5, open_lo=False)
+    g: float = gravity()
+    gamma: float = small_angle(0.08, "controlled-symmetries shift gamma [rad]")
     k: float = param(2.0, "ankle spring constant [N m/rad]", lo=0.0, hi=1e4, open_lo=False)
     c: float = param(0.01, "ankle damping [N m s/rad]", lo=0.0, hi=1e3, open_lo=False)
     theta0: float = param(HALF_PI, "ankle spring rest angle, calf - foot [rad]", lo=0.0, hi=jnp.pi)
@@ -112,8 +112,9 @@ class Params(eqx.Module):
     a_tl: float = param(65.0, "lambda-zeroing rate in tl [N/s]", lo=-1e6, hi=1e6, open_lo=False)
     alpha: float = param(1.0, "scuffing prevention strength [N m]", lo=0.0, hi=1e4, open_lo=False)
     rho: float = param(100.0, "scuffing prevention decay [1/m]", lo=0.0, hi=1e5, open_lo=False)
-    lambda_zeroing: float = param(1.0, "lambda-zeroing switch (1 on, 0 off)", lo=0.0, hi=1.0, open_lo=False)
-    fall_height: float = param(0.5, "fall when the hip is below this fraction of l", lo=0.0, hi=1.0)
+    lambda_zeroing: float = param(1.0, "lambda-zeroing switch (1 on, 0 off)", lo=0.0, hi=1.0, open_lo=False,
+                                  tunable=False)
+    fall_height: float = fall_height()
     mu: float = param(0.8, "friction coefficient (the 'slip' failure of build(ground_checks=True))", lo=0.0, hi=10.0)
 
 

@@ -21,12 +21,12 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..hybrid import Domain, HybridModel, Section
-from ..params import param
+from ..params import fall_height, small_angle
 
 
 class Params(eqx.Module):
-    slope: float = param(0.009, "slope gamma [rad]", lo=-0.5, hi=0.5, open_lo=False)
-    fall_height: float = param(0.5, "fall when the hip is below this fraction of l", lo=0.0, hi=1.0)
+    slope: float = small_angle(0.009, "slope gamma [rad]")
+    fall_height: float = fall_height()
 
 
 GUESS = {"theta": -0.2, "thetad": -0.22, "phid": 0.0}
@@ -72,6 +72,7 @@ def _feet(x):
 
 MODEL = HybridModel(
     name="simplest",
+    ground_slope=lambda p: p.slope,
     domains=(STANCE,),
     section=Section(
         ("theta", "thetad", "phid"),

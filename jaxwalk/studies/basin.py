@@ -33,8 +33,6 @@ independent jobs (cores of one machine, a job array); a chunk some other job has
 written meanwhile is skipped, and the job that finds none missing writes them.
 """
 
-import hashlib
-import json
 import math
 import sys
 import time
@@ -44,8 +42,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .config import Config, ConfigError, keys_of as _keys, number as _num
-from .store import Store, atomic, hash_of, write_json
+from ..config import Config, ConfigError, keys_of, number
+from ..store import Store, atomic, hash_of, write_json
+from . import Chunked, chunked
 
 # JAX (jaxwalk.batch, jaxwalk.analysis) is imported where the work starts: spec()
 # checks a [basin] table without it.
@@ -88,11 +87,11 @@ def _pair(where, v, kind, **rng):
         v = [v, v]
     if not isinstance(v, list) or len(v) != 2:
         raise ConfigError(f"{where}: expected a list of 2 {'integers' if kind == 'int' else 'numbers'}, got {v!r}")
-    return tuple(_num(f"{where}[{i}]", x, kind, **rng) for i, x in enumerate(v))
+    return tuple(number(f"{where}[{i}]", x, kind, **rng) for i, x in enumerate(v))
 
 
 def _slice(where, t, names) -> Slice:
-    _keys(where, t, ("coords", "resolution", "half_widths"))
+    keys_of(where, t, ("coords", "resolution", "half_widths"))
     for k in ("coords", "resolution", "half_widths"):
         if k not in t:
             raise ConfigError(f"{where}.{k}: missing")
@@ -107,19 +106,19 @@ def _slice(where, t, names) -> Slice:
 
 
 def _survival(t, names) -> Survival:
-    _keys("basin.survival", t, ("radii", "samples", "distribution", "scale", "seed"))
+    keys_of("basin.survival", t, ("radii", "samples", "distribution", "scale", "seed"))
     radii = t.get("radii")
     if not isinstance(radii, list) or not radii:
         raise ConfigError(f"basin.survival.radii: expected a non-empty list of positive numbers, got {radii!r}")
-    radii = tuple(float(_num(f"basin.survival.radii[{i}]", r, lo=0.0)) for i, r in enumerate(radii))
-    samples = _num("basin.survival.samples", t.get("samples", 1000), "int", lo=1, hi=10_000_000, open_lo=False)
+    radii = tuple(float(number(f"basin.survival.radii[{i}]", r, lo=0.0)) for i, r in enumerate(radii))
+    samples = number("basin.survival.samples", t.get("samples", 1000), "int", lo=1, hi=10_000_000, open_lo=False)
     dist = t.get("distribution", "ball")
     if dist not in DISTRIBUTIONS:
         raise ConfigError(f"basin.survival.distribution: must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
     scale = t.get("scale", {})
-    _keys("basin.survival.scale", scale, names)
-    scale = tuple(float(_num(f"basin.survival.scale.{n}", scale.get(n, 1.0), lo=0.0)) for n in names)
-    seed = _num("basin.survival.seed", t.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
+    keys_of("basin.survival.scale", scale, names)
+    scale = tuple(float(number(f"basin.survival.scale.{n}", scale.get(n, 1.0), lo=0.0)) for n in names)
+    seed = number("basin.survival.seed", t.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
     return Survival(radii, samples, dist, scale, seed)
 
 
@@ -128,15 +127,15 @@ def spec(cfg: Config) -> Spec:
     if "basin" not in cfg.raw:
         raise ConfigError("basin: the config has no [basin] table")
     t = cfg.raw["basin"]
-    _keys("basin", t, ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"))
+    keys_of("basin", t, ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"))
     names = cfg.schema["section"]
-    steps = _num("basin.steps", t.get("steps", 50), "int", lo=1, hi=100_000, open_lo=False)
-    tol = float(_num("basin.tol", t.get("tol", 1e-6), lo=0.0, hi=1.0))
+    steps = number("basin.steps", t.get("steps", 50), "int", lo=1, hi=100_000, open_lo=False)
+    tol = float(number("basin.tol", t.get("tol", 1e-6), lo=0.0, hi=1.0))
     stop_near = t.get("stop_near", False)
     if not isinstance(stop_near, bool):
         raise ConfigError(f"basin.stop_near: expected true or false, got {stop_near!r}")
-    chunk = _num("basin.chunk", t.get("chunk", 1024), "int", lo=1, hi=10_000_000, open_lo=False)
-    batch = _num("basin.batch", t.get("batch", 128), "int", lo=2, hi=100_000, open_lo=False)
+    chunk = number("basin.chunk", t.get("chunk", 1024), "int", lo=1, hi=10_000_000, open_lo=False)
+    batch = number("basin.batch", t.get("batch", 128), "int", lo=2, hi=100_000, open_lo=False)
     slices = t.get("slices", [])
     if not isinstance(slices, list):
         raise ConfigError(f"basin.slices: expected a list of tables ([[basin.slices]]), got {slices!r}")
@@ -191,14 +190,15 @@ def states(sp: Spec, z_star) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return np.concatenate(parts), group, names
 
 
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval (95 % by default) of a binomial proportion ``k / n``."""
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """Wilson score 95 % interval of a binomial proportion ``k / n`` (scipy.stats;
+    ``(0, 1)`` when ``n = 0``)."""
     if n == 0:
         return 0.0, 1.0
-    f, z2 = k / n, z * z
-    centre = (f + z2 / (2 * n)) / (1 + z2 / n)
-    half = z / (1 + z2 / n) * math.sqrt(f * (1 - f) / n + z2 / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 # ---- chunk store ----------------------------------------------------------------------------
@@ -209,7 +209,7 @@ def _chunk(i: int) -> str:
 
 def _load(store: Store, i: int):
     """Chunk ``i`` as a :class:`jaxwalk.batch.Result` (``None`` if absent or unreadable)."""
-    from .batch import Result
+    from ..batch import Result
 
     d = store.load(_chunk(i))
     return None if d is None or any(k not in d for k in ARRAYS) else Result(*(d[k] for k in ARRAYS))
@@ -230,10 +230,7 @@ def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
     so that a run may resume on another number of devices), the fixed point and
     every state."""
     raw = {**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}
-    h = hashlib.sha256(json.dumps(raw, sort_keys=True).encode())
-    h.update(np.ascontiguousarray(z_star, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(zs, dtype=np.float64).tobytes())
-    return h.hexdigest()
+    return hash_of(raw, z_star, zs)
 
 
 # ---- the run --------------------------------------------------------------------------------
@@ -243,30 +240,26 @@ class Gait(NamedTuple):
     residual: float
     jacobian: np.ndarray  # (s, s) dP/dz there
     status: str  # converged, not_converged or the failure of the step
-    failure: dict | None  # where the step failed (jaxwalk.runs.failure_of)
+    failure: dict | None  # where the step failed (records.failure_of)
 
 
 def gait_of(cfg: Config, out: Path | None = None) -> Gait:
-    """Newton from ``cfg.initial``; kept in ``out/gait.npz`` under a hash of the
-    config's other tables, so that a resumed run does not solve it again."""
-    key = hash_of({k: v for k, v in cfg.raw.items() if k != "basin"})
-    path = None if out is None else Path(out) / "gait.npz"
-    if path is not None and path.exists():
-        try:
-            with np.load(path) as f:
-                if str(f["key"]) == key:
-                    return Gait(f["z"], float(f["residual"]), f["jacobian"], "converged", None)
-        except (OSError, ValueError, KeyError):
-            pass
-    from .analysis.fixedpoint import find_gait, gait_status
-    from .runs import failure_of
+    """Newton from ``cfg.initial``; kept in ``out/chunks/gait`` (one chunk per hash of
+    the config's other tables), so that a resumed run does not solve it again."""
+    store = None if out is None else Store(Path(out) / "chunks" / "gait", "gaits by config", "basin")
+    key = hash_of({k: v for k, v in cfg.raw.items() if k != "basin"})[:32]
+    kept = None if store is None else store.load(key)
+    if kept is not None:
+        return Gait(kept["z"], float(kept["residual"]), kept["jacobian"], "converged", None)
+    from ..analysis.fixedpoint import find_gait, gait_status
+    from .records import failure_of
 
     fp = cfg.settings["fixedpoint"]
     g = find_gait(cfg.model, cfg.initial, cfg.params, cfg.solver, fp["tol"], fp["max_iter"])
     status = gait_status(g, fp["tol"])
     gait = Gait(np.asarray(g.z), float(g.residual), np.asarray(g.jacobian), status, failure_of(cfg.model, g.info))
-    if path is not None and status == "converged":
-        atomic(path, lambda f: np.savez(f, key=key, z=gait.z, residual=gait.residual, jacobian=gait.jacobian))
+    if store is not None and status == "converged":
+        store.save(key, {"z": gait.z, "residual": np.array(gait.residual), "jacobian": gait.jacobian})
     return gait
 
 
@@ -301,22 +294,30 @@ def warnings_of(sp: Spec, rho: float, z_star, names=(), angles=()) -> list[str]:
     return out
 
 
-def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=None,
-        part: tuple[int, int] | None = None, started: float | None = None) -> dict | None:
-    """Run (or resume) the basin study of ``cfg`` into ``out``: the missing chunks
-    ``i`` with ``i mod P = k``, ``(k, P) = part`` (default: this process of
-    ``jax.distributed``'s). Returns the summary once every chunk is done (and
-    writes ``basin.npz``, ``summary.json`` and the pictures), ``None`` if chunks
-    remain (``max_chunks`` reached, or other parts'). ``started``: when the command
-    began (``wall_time_s`` counts from it; default now)."""
+@dataclass(frozen=True)
+class Basin:
+    summary: dict  # summary.json but its files
+    arrays: dict | None  # basin.npz (None: no gait)
+    res: object = None  # the per-state Result (jaxwalk.batch)
+
+
+def job(args) -> Chunked:
+    return chunked(args, spec)
+
+
+def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
+    """Run (or resume) the basin study into ``out/chunks``: the missing chunks ``i``
+    with ``i mod P = k``, ``(k, P) = job.part`` (default: this process of
+    ``jax.distributed``'s). **Returns:** the states' outcomes and the summary once
+    every chunk is done, ``None`` if chunks remain (``max_chunks`` reached, or
+    other parts'); without a gait, its status and why."""
     import jax
 
-    from . import plots
-    from .batch import OUTCOMES, Result, check_batch, run_chunks
-    from .progress import Progress, note
+    from ..batch import OUTCOMES, Result, check_batch, run_chunks
+    from ..progress import Progress, note
+    from . import STARTED
 
-    t_start = time.time() if started is None else started
-    sp = spec(cfg)
+    cfg, sp = job.cfg, job.spec
     devices = tuple(devices if devices is not None else jax.local_devices())
     try:
         check_batch(sp.batch, len(devices))
@@ -332,9 +333,8 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
                        + (f" in domain {gait.failure['domain']} at t = {gait.failure['time']:.3g} s)" if gait.failure
                           else f", residual {gait.residual:.3g})"),
              "failure": gait.failure, "hint": "give an [initial] near a gait (jaxwalk fixedpoint finds one)",
-             "wall_time_s": time.time() - t_start, "config": cfg.raw}
-        write_json(out / "summary.json", s)
-        return s
+             "config": cfg.raw}
+        return Basin(s, None)
     z_star = np.asarray(gait.z)
     rho = float(np.max(np.abs(np.linalg.eigvals(gait.jacobian))))
     warnings = warnings_of(sp, rho, z_star, cfg.schema["section"], cfg.schema["angles"])
@@ -343,11 +343,11 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
     zs, group, group_names = states(sp, z_star)
     n_chunks = -(-len(zs) // sp.chunk)
     store = Store(out / "chunks", digest(cfg, zs, z_star), "basin", {"n_chunks": n_chunks, "config": config_hash})
-    k, n_parts = part or (jax.process_index(), jax.process_count())
+    k, n_parts = job.part or (jax.process_index(), jax.process_count())
     todo = [i for i in _missing(store, n_chunks) if i % n_parts == k]
     n_mine, n_left = len(range(k, n_chunks, n_parts)), len(todo)
-    if max_chunks is not None:
-        todo = todo[:max_chunks]
+    if job.max_chunks is not None:
+        todo = todo[:job.max_chunks]
     ran = []  # chunks run here: those written meanwhile by another job are skipped
 
     def which():
@@ -381,21 +381,39 @@ def run(cfg: Config, out, max_chunks: int | None = None, devices=None, stream=No
         return None
     parts = [_load(store, i) for i in range(n_chunks)]
     res = Result(*(np.concatenate([getattr(r, k) for r in parts]) for k in ARRAYS))
-    timing = {"wall_time_s": time.time() - t_start, "chunks_run": len(ran), "run_s": run_s,
+    timing = {"wall_time_s": time.time() - STARTED, "chunks_run": len(ran), "run_s": run_s,
               "first_chunk_s": first, "ics_per_s": ics / run_s if ran else None}
     summary = {**summarize(cfg, sp, gait, zs, group, group_names, res, timing, len(devices)), "warnings": warnings}
     arrays = {"states": zs, "outcome": res.outcome, "survived": res.survived,
               "failed_step": res.failed_step, "final_state": res.z, "group": group,
               "group_names": np.array(group_names), "outcome_names": np.array(OUTCOMES),
               "coordinates": np.array(cfg.model.section.coordinates), "z_star": z_star}
-    atomic(out / "basin.npz", lambda f: np.savez(f, **arrays))
-    summary["files"] = ["basin.npz", "summary.json"] + plots_of(cfg, sp, z_star, res, out, plots)
-    write_json(out / "summary.json", summary)
-    return summary
+    return Basin(summary, arrays, res)
 
 
-def _counts(outcome) -> dict:
-    from .batch import OUTCOMES
+def report(job: Chunked, b: Basin | None, out) -> str:
+    """``basin.npz``, the slice maps, the survival curve, ``summary.json``."""
+    from . import finished
+
+    cfg = job.cfg
+    if b is None:
+        return f"basin: stopped with chunks left; run the same command again to resume -> {out}"
+    s = b.summary
+    if b.arrays is None:
+        write_json(out / "summary.json", finished(s))
+        return f"{cfg.model.name}: no gait to map the basin of: {s['reason']} -> {out}/summary.json"
+    atomic(out / "basin.npz", lambda f: np.savez(f, **b.arrays))
+    s = {**s, "files": ["basin.npz", "summary.json"] + plots_of(cfg, job.spec, b.arrays["z_star"], b.res, out)}
+    write_json(out / "summary.json", s)
+    radii = s.get("survival", {}).get("radii", [])
+    curve = ", ".join(f"{r['radius']:g}: {r['fraction_converged']:.3f}" for r in radii)
+    groups = "; ".join(f"slice {i}: {sl['fraction_converged']:.3f}" for i, sl in enumerate(s["slices"]))
+    return (f"{cfg.model.name}: {s['n']} states in {s['wall_time_s']:.0f} s; converged: "
+            f"{groups}{'; ' if groups and curve else ''}{f'by radius {curve}' if curve else ''} -> {out}/summary.json")
+
+
+def _outcome_counts(outcome) -> dict:
+    from ..batch import OUTCOMES
 
     c = np.bincount(np.asarray(outcome, int), minlength=len(OUTCOMES))
     return {n: int(k) for n, k in zip(OUTCOMES, c)}
@@ -404,7 +422,7 @@ def _counts(outcome) -> dict:
 def _share(outcome) -> dict:
     n, k = len(outcome), int(np.sum(np.asarray(outcome) == 0))
     lo, hi = wilson(k, n)
-    return {"n": n, "outcomes": _counts(outcome), "converged": k,
+    return {"n": n, "outcomes": _outcome_counts(outcome), "converged": k,
             "fraction_converged": k / n if n else None, "ci95": [lo, hi]}
 
 
@@ -439,9 +457,10 @@ def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> 
     return s
 
 
-def plots_of(cfg, sp, z_star, res, out: Path, plots) -> list[str]:
+def plots_of(cfg, sp, z_star, res, out: Path) -> list[str]:
     """Slice maps and the survival curve; returns the file names."""
-    from .batch import OUTCOMES
+    from .. import plots
+    from ..batch import OUTCOMES
 
     names, files = cfg.model.section.coordinates, []
     offset = 0
@@ -463,7 +482,8 @@ def plots_of(cfg, sp, z_star, res, out: Path, plots) -> list[str]:
             sel = res.outcome[offset: offset + sp.survival.samples]
             offset += sp.survival.samples
             rows.append(np.bincount(sel.astype(int), minlength=len(OUTCOMES)))
-        plots.survival_curve(np.array(sp.survival.radii), np.array(rows), OUTCOMES, out / "survival.png",
+        ci = [wilson(int(r[0]), int(r.sum())) for r in rows]
+        plots.survival_curve(np.array(sp.survival.radii), np.array(rows), np.array(ci), OUTCOMES, out / "survival.png",
                              title=f"{cfg.model.name}: {sp.survival.samples} samples per radius "
                                    f"({sp.survival.distribution}), {sp.steps} steps")
         files.append("survival.png")

@@ -22,9 +22,7 @@ done). Outputs: ``search.npz``, ``summary.json`` and the maps of
 :func:`plots_of`.
 """
 
-import hashlib
 import itertools
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -32,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config, ConfigError, in_bounds, load
-from .config import keys_of as _keys
-from .config import number as _num
-from .status import NEWTON_OUTCOME as OUTCOME
-from .status import NEWTON_OUTCOMES as OUTCOMES
-from .store import Store, atomic, write_json
+from ..config import Config, ConfigError, in_bounds, keys_of, load, number
+from ..status import NEWTON
+from ..store import Store, atomic, hash_of, write_json
+from . import Chunked, chunked
+
+OUTCOMES, OUTCOME = NEWTON.names, NEWTON.code
 
 # JAX (jaxwalk.analysis) is imported where the work starts: spec() checks a
 # [search] table without it.
@@ -66,7 +64,7 @@ class Spec:
 def _fields(where, table, known, form) -> tuple:
     """1 to 3 parameter fields, each ``[lo, hi]`` or (grid) ``[lo, hi, n]``, inside
     the fields' bounds: ``((lo, hi[, n]), ...)``."""
-    _keys(where, table, tuple(known))
+    keys_of(where, table, tuple(known))
     if not 1 <= len(table) <= 3:
         raise ConfigError(f"{where}: expected 1 to 3 parameter fields, got {len(table)}")
     size, out = form.count(",") + 1, []
@@ -74,8 +72,8 @@ def _fields(where, table, known, form) -> tuple:
         w = f"{where}.{name}"
         if not isinstance(v, list) or len(v) != size:
             raise ConfigError(f"{w}: expected {form}, got {v!r}")
-        lo, hi = (float(_num(f"{w}[{i}]", v[i], lo=None)) for i in (0, 1))
-        n = _num(f"{w}[2]", v[2], "int", lo=1, hi=10_000, open_lo=False) if size == 3 else 2
+        lo, hi = (float(number(f"{w}[{i}]", v[i], lo=None)) for i in (0, 1))
+        n = number(f"{w}[2]", v[2], "int", lo=1, hi=10_000, open_lo=False) if size == 3 else 2
         if n > 1 and not lo < hi:
             raise ConfigError(f"{w}: expected lo < hi, got {lo} and {hi}")
         for x in (lo, hi):
@@ -85,7 +83,7 @@ def _fields(where, table, known, form) -> tuple:
 
 
 def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[str, ...]]:
-    _keys("search.guesses", t, ("initial", "configs", "perturb"))
+    keys_of("search.guesses", t, ("initial", "configs", "perturb"))
     names = cfg.schema["section"]
     use_initial = t.get("initial", True)
     if not isinstance(use_initial, bool):
@@ -106,10 +104,10 @@ def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[st
     if not base:
         raise ConfigError("search.guesses: no guess (set initial = true or give configs)")
     pert = t.get("perturb", {})
-    _keys("search.guesses.perturb", pert, ("n", "scale", "seed"))
-    n = _num("search.guesses.perturb.n", pert.get("n", 0), "int", lo=0, hi=1000, open_lo=False)
-    scale = float(_num("search.guesses.perturb.scale", pert.get("scale", 0.05), lo=0.0))
-    seed = _num("search.guesses.perturb.seed", pert.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
+    keys_of("search.guesses.perturb", pert, ("n", "scale", "seed"))
+    n = number("search.guesses.perturb.n", pert.get("n", 0), "int", lo=0, hi=1000, open_lo=False)
+    scale = float(number("search.guesses.perturb.scale", pert.get("scale", 0.05), lo=0.0))
+    seed = number("search.guesses.perturb.seed", pert.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
     rng = np.random.default_rng(seed)
     out, out_labels = list(base), list(labels)
     for z, label in zip(base, labels):
@@ -125,7 +123,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
     if "search" not in cfg.raw:
         raise ConfigError("search: the config has no [search] table")
     t = cfg.raw["search"]
-    _keys("search", t, ("grid", "sample", "guesses", "tol", "max_iter", "batch", "chunk", "distinct_tol",
+    keys_of("search", t, ("grid", "sample", "guesses", "tol", "max_iter", "batch", "chunk", "distinct_tol",
                         "family_tol", "continuation", "max_passes"))
     known = cfg.schema["params"]
     if ("grid" in t) == ("sample" in t):
@@ -138,9 +136,9 @@ def spec(cfg: Config, base_dir=".") -> Spec:
             raise ConfigError("search.grid: more than 1,000,000 points")
     else:
         s = t["sample"]
-        _keys("search.sample", s, ("n", "seed", "box"))
-        n = _num("search.sample.n", s.get("n", 100), "int", lo=1, hi=1_000_000, open_lo=False)
-        seed = _num("search.sample.seed", s.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
+        keys_of("search.sample", s, ("n", "seed", "box"))
+        n = number("search.sample.n", s.get("n", 100), "int", lo=1, hi=1_000_000, open_lo=False)
+        seed = number("search.sample.seed", s.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
         box = s.get("box", {})
         ranges = _fields("search.sample.box", box, known, "[lo, hi]")
         fields, sample = tuple(box), (n, seed, tuple(ranges))
@@ -151,14 +149,14 @@ def spec(cfg: Config, base_dir=".") -> Spec:
         raise ConfigError(f"search.continuation: expected true or false, got {cont!r}")
     return Spec(
         fields, grid, sample, guesses, labels,
-        tol=float(_num("search.tol", t.get("tol", fp["tol"]), lo=0.0, hi=1.0)),
-        max_iter=_num("search.max_iter", t.get("max_iter", fp["max_iter"]), "int", lo=1, hi=10_000, open_lo=False),
-        batch=_num("search.batch", t.get("batch", 64), "int", lo=1, hi=100_000, open_lo=False),
-        chunk=_num("search.chunk", t.get("chunk", 256), "int", lo=1, hi=10_000_000, open_lo=False),
-        distinct_tol=float(_num("search.distinct_tol", t.get("distinct_tol", 1e-6), lo=0.0)),
-        family_tol=float(_num("search.family_tol", t.get("family_tol", 0.1), lo=0.0)),
+        tol=float(number("search.tol", t.get("tol", fp["tol"]), lo=0.0, hi=1.0)),
+        max_iter=number("search.max_iter", t.get("max_iter", fp["max_iter"]), "int", lo=1, hi=10_000, open_lo=False),
+        batch=number("search.batch", t.get("batch", 64), "int", lo=1, hi=100_000, open_lo=False),
+        chunk=number("search.chunk", t.get("chunk", 256), "int", lo=1, hi=10_000_000, open_lo=False),
+        distinct_tol=float(number("search.distinct_tol", t.get("distinct_tol", 1e-6), lo=0.0)),
+        family_tol=float(number("search.family_tol", t.get("family_tol", 0.1), lo=0.0)),
         continuation=cont,
-        max_passes=_num("search.max_passes", t.get("max_passes", 100), "int", lo=1, hi=100_000, open_lo=False),
+        max_passes=number("search.max_passes", t.get("max_passes", 100), "int", lo=1, hi=100_000, open_lo=False),
     )
 
 
@@ -205,8 +203,8 @@ def params_at(cfg: Config, sp: Spec, pts: np.ndarray, rows) -> object:
     """The parameter pytree with ``(len(rows),)`` leaves at ``pts[rows]``."""
     import jax.numpy as jnp
 
-    from .analysis.batched import stack
-    from .params import replace
+    from ..analysis.batched import stack
+    from ..params import replace
 
     return stack([replace(cfg.params, **{f: jnp.asarray(v) for f, v in zip(sp.fields, pts[r])}) for r in rows])
 
@@ -216,10 +214,7 @@ def digest(cfg: Config, sp: Spec, pts: np.ndarray) -> str:
     changes no result) and ``search.max_passes`` (it ends a run sooner: a run with
     more passes resumes from it)."""
     raw = {**cfg.raw, "search": {k: v for k, v in cfg.raw["search"].items() if k not in ("batch", "max_passes")}}
-    h = hashlib.sha256(json.dumps(raw, sort_keys=True).encode())
-    for a in (pts, sp.guesses):
-        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
-    return h.hexdigest()
+    return hash_of(raw, pts, sp.guesses)
 
 
 # ---- gaits and families ------------------------------------------------------------------------
@@ -288,18 +283,27 @@ def _concat(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in LANE_ARRAYS}
 
 
-def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None,
-        started: float | None = None) -> dict | None:
-    """Run (or resume) the search of ``cfg`` into ``out``. Returns the summary once
-    every pass is done (and writes ``search.npz``, ``summary.json``, the maps), or
-    ``None`` if chunks remain (``max_chunks`` reached, or other parts').
-    ``started``: when the command began (``wall_time_s`` counts from it; default now)."""
-    from . import plots
-    from .analysis.batched import find_gaits
-    from .progress import Progress
+@dataclass(frozen=True)
+class Search:
+    summary: dict  # summary.json but its files and wall time
+    arrays: dict  # search.npz
+    points: np.ndarray  # (P, F) the parameter points
 
-    t_start = time.time() if started is None else started
-    sp = spec(cfg, base_dir)
+
+def job(args) -> Chunked:
+    return chunked(args, lambda cfg: spec(cfg, Path(args.config).parent))
+
+
+def run(job: Chunked, out, stream=None) -> Search | None:
+    """Run (or resume) the search into ``out/chunks``. **Returns:** the lanes'
+    gaits, families and the summary once every pass is done, or ``None`` if chunks
+    remain (``max_chunks`` reached, or other parts')."""
+    from ..analysis.batched import find_gaits
+    from ..progress import Progress
+    from . import STARTED
+
+    cfg, sp, part, max_chunks = job.cfg, job.spec, job.part, job.max_chunks
+    t_start = STARTED
     out = Path(out)
     pts = points(sp)
     nbrs = neighbours(sp, pts)
@@ -360,12 +364,27 @@ def run(cfg: Config, out, base_dir=".", part=None, max_chunks=None, stream=None,
               "first_chunk_s": first_s,
               "lanes_per_s": lanes_run / run_s if run_s > 0 else None}  # after the first chunk (compile)
     summary, arrays = summarize(cfg, sp, pts, nbrs, lanes, timing, store)
-    atomic(out / "search.npz", lambda f: np.savez(f, **arrays))
-    summary["files"] = ["search.npz", "summary.json"] + plots_of(cfg, sp, pts, arrays, out, plots)
-    summary["wall_time_s"] = time.time() - t_start  # this process's: a resumed run counts only its own part
-    summary["points_per_s"] = len(pts) / summary["wall_time_s"]
-    write_json(out / "summary.json", summary)
-    return summary
+    return Search(summary, arrays, pts)
+
+
+def report(job: Chunked, r: Search | None, out) -> str:
+    """``search.npz``, the maps, ``summary.json``."""
+    from . import finished
+
+    if r is None:
+        return f"search: stopped with chunks left; run the same command again to resume -> {out}"
+    cfg, s = job.cfg, r.summary
+    atomic(out / "search.npz", lambda f: np.savez(f, **r.arrays))
+    s = {**s, "files": ["search.npz", "summary.json"] + plots_of(cfg, job.spec, r.points, r.arrays, out)}
+    s = finished(s)  # this process's: a resumed run counts only its own part
+    s["points_per_s"] = len(r.points) / s["wall_time_s"]
+    write_json(out / "summary.json", s)
+    best = s["best"]
+    b = "no gait" if best is None else (f"most stable rho {best['spectral_radius']:.4g} at "
+                                       + ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items()))
+    return (f"{cfg.model.name}: {s['n_points']} points, {s['counts'].get('converged', 0)} with a gait, "
+            f"{s['n_stable_points']} stable, {len(s['families'])} families; {b} "
+            f"({s['wall_time_s']:.0f} s) -> {out}/summary.json")
 
 
 def _quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows: list[int], names: tuple,
@@ -387,7 +406,7 @@ def _evaluate_quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows, names: t
     import jax
     import jax.numpy as jnp
 
-    from .analysis.sensitivity import quantities
+    from ..analysis.sensitivity import quantities
 
     f = jax.jit(jax.vmap(lambda z, p: quantities(cfg.model, z, p, cfg.solver, names)[0]))
     out = []
@@ -403,8 +422,8 @@ def _evaluate_quantities(cfg: Config, sp: Spec, pts, lanes: dict, rows, names: t
 def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store: Store | None = None
               ) -> tuple[dict, dict]:
     """``(summary.json content, search.npz arrays)``."""
-    from .analysis.fixedpoint import eigenvalues
-    from .analysis.sensitivity import QUANTITIES
+    from ..analysis.fixedpoint import eigenvalues
+    from ..analysis.sensitivity import known_quantities
 
     P = len(pts)
     found = gaits_of(lanes, P, sp.distinct_tol)
@@ -414,7 +433,7 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
     eigs = np.array([eigenvalues(lanes["jacobian"][i]) for i in rows], complex).reshape(len(rows), states.shape[1])
     rho = np.max(np.abs(eigs), axis=1) if len(rows) else np.zeros(0)
     fam = families(gait_point, states, nbrs, sp.family_tol)
-    qnames = tuple(n for n in QUANTITIES(cfg.model) if n != "spectral_radius")
+    qnames = tuple(n for n in known_quantities(cfg.model) if n != "spectral_radius")
     qv = _quantities(cfg, sp, pts, lanes, rows, qnames, store)
     # a point's status: converged if it has a gait, else its lanes' most common outcome
     status = np.empty(P, int)
@@ -474,9 +493,11 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
 MAP_QUANTITIES = ("period", "speed", "step_length")
 
 
-def plots_of(cfg: Config, sp: Spec, pts, arrays: dict, out: Path, plots) -> list[str]:
+def plots_of(cfg: Config, sp: Spec, pts, arrays: dict, out: Path) -> list[str]:
     """Maps (2-D grid), slices (3-D grid) or branches (1-D grid, or a sample):
     returns the file names."""
+    from .. import plots
+
     title = f"{cfg.model.name}: gait search, {len(pts)} points"
     known = cfg.schema["params"]
     labels = [f + (" [" + known[f]["doc"].rsplit("[", 1)[1] if known[f]["doc"].endswith("]") else "")

@@ -5,33 +5,54 @@ Each iteration: the optimiser proposes a step in box coordinates (projected onto
 ``z + dz*/du du`` (warm start); a trial that fails (no fixed point, a failed
 step, a ``require`` bound broken, a non-finite gradient) is halved, up to
 ``max_halvings`` times, and if all fail the run stops with status ``stuck``.
-Every iteration is appended to ``history.jsonl`` and the state to
-``checkpoint.eqx``: the same command resumes an interrupted run. With an
+Every iteration is appended to ``history.jsonl`` and the optimiser's state kept
+in ``chunks/`` (:class:`jaxwalk.store.Store`, under a hash of the config): the
+same command resumes an interrupted run. With an
 ``until`` table (``{quantity = [lo, hi]}``) the run stops, status ``reached``, at
 the first accepted gait inside every bound (e.g. a stable one).
 """
 
 import json
 import math
-import os
-import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-import equinox as eqx
-import jax.numpy as jnp
 import numpy as np
-import optax
 
-from .analysis.fixedpoint import eigenvalues, find_gait, gait_status
-from .design import evaluate, optimiser, params_at, problem, to_u, valid
-from .progress import Progress, note
-from .simulate import walk
-from .status import OK, name
-from .store import hash_of, write_json
+from ..config import load, number
+from ..status import name
+from ..store import Store, hash_of, write_json
+from . import clear, finished
+
+FIGURES = ("optimized.toml", "history.png", "eigenvalues.png", "angles_start.png", "angles_final.png")
+
+
+@dataclass(frozen=True)
+class Job:
+    cfg: object  # Config
+    verify_steps: int  # steps walked when re-simulating the final gait (0: none)
+
+
+@dataclass(frozen=True)
+class Design:
+    summary: dict
+    segments: dict  # {"start" | "final": plot segments of one period} (empty: none)
+
+
+def job(args) -> Job:
+    from ..problem import problem
+    from .walk import MAX_STEPS
+
+    number("--verify-steps", args.verify_steps, "int", 0, MAX_STEPS, open_lo=False)
+    cfg = load(args.config, tuple(args.set))
+    problem(cfg)  # the [optimize] table, before JAX
+    return Job(cfg, args.verify_steps)
 
 
 def _record(prob, p0, u, ev, it, accepted, halvings, why=None) -> dict:
+    from ..design import params_at
+
     p = params_at(prob, p0, u)
     ev_mag = np.sort(np.abs(np.asarray(ev.eigenvalues)))[::-1]
     return {
@@ -57,6 +78,9 @@ def _record(prob, p0, u, ev, it, accepted, halvings, why=None) -> dict:
 def verify(cfg, p, z, steps: int = 50) -> dict:
     """Re-simulate from scratch: Newton at ``p`` from ``z``, eigenvalues, then a
     walk of ``steps`` steps from the fixed point."""
+    from ..analysis.fixedpoint import eigenvalues, find_gait, gait_status
+    from ..simulate import walk
+
     fp = cfg.settings["fixedpoint"]
     g = find_gait(cfg.model, z, p, cfg.solver, fp["tol"], fp["max_iter"])
     ev = eigenvalues(g.jacobian)
@@ -76,28 +100,24 @@ def verify(cfg, p, z, steps: int = 50) -> dict:
     }
 
 
-def _hash(cfg) -> str:
-    return hash_of(cfg.raw)[:16]
+def run(job: Job, out: Path) -> Design:
+    """Optimise (or resume), appending to ``out/history.jsonl``; the optimiser's
+    state is kept in ``out/chunks``. **Returns:** the summary (``initial``,
+    ``final``, ``last``, ``history``, ...) and one period of the start and final gaits."""
+    import jax.numpy as jnp
+    import optax
 
+    from ..design import evaluate, optimiser, params_at, problem, to_u, valid
+    from ..progress import Progress, note as log
+    from ..status import OK
 
-def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
-    """Optimise; write ``history.jsonl``, ``checkpoint.eqx``, ``summary.json``.
-    Returns the summary (``initial``, ``final``, ``last``, ``history``, ...)."""
+    cfg, verify_steps = job.cfg, job.verify_steps
     prob = problem(cfg)
     model, p0, solver = cfg.model, cfg.params, cfg.solver
     tol = cfg.settings["fixedpoint"]["tol"]
     opt = optimiser(prob)
-    out.mkdir(parents=True, exist_ok=True)
-    hist_path, ck_path, meta_path = out / "history.jsonl", out / "checkpoint.eqx", out / "run.json"
-    key = _hash(cfg)
-    t_start = time.time()
-    try:
-        other = json.loads(meta_path.read_text()).get("config")
-    except (OSError, ValueError):
-        other = None
-    if other not in (None, key):  # before any work
-        print(f"jaxwalk: warning: optimize: {out} holds a run of another config (hash {str(other)[:12]} != "
-              f"{key[:12]}); it is replaced (use another --out to keep it)", file=sys.stderr)
+    hist_path = out / "history.jsonl"
+    store = Store(out / "chunks", hash_of(cfg.raw), "optimize")  # refuses another config's run
 
     u = to_u(prob, p0)
     log(f"optimize: compiling and evaluating the start ({len(prob.names)} parameters) ...")
@@ -110,15 +130,15 @@ def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
             # no gait: what was evaluated at the guess is not a gait's (never reported as one)
             initial.update(objective=None, terms=None, quantities=None, spectral_radius=None,
                            eigenvalue_magnitudes=None, eigenvalues=None, state=None)
-        return {"command": "optimize", "status": "invalid_start", "reason": why, "initial": initial,
-                "history": [], "config": cfg.raw,
-                "hint": "start from a gait: an [initial] on which `jaxwalk fixedpoint` converges"}
+        return Design({"command": "optimize", "status": "invalid_start", "reason": why, "initial": initial,
+                       "history": [], "config": cfg.raw,
+                       "hint": "start from a gait: an [initial] on which `jaxwalk fixedpoint` converges"}, {})
     initial = _record(prob, p0, u, ev, 0, True, 0)
     state = opt.init(u)
     history, it = [], 0
-    if meta_path.exists() and ck_path.exists() and json.loads(meta_path.read_text()).get("config") == key:
-        template = (u, ev.z, state, jnp.asarray(0))
-        u, z, state, it_ = eqx.tree_deserialise_leaves(ck_path, template)
+    kept = store.load_tree("checkpoint", (u, ev.z, state, jnp.asarray(0)))
+    if kept is not None and hist_path.exists():
+        u, z, state, it_ = kept
         it = int(it_)
         history = [json.loads(line) for line in hist_path.read_text().splitlines()][: it + 1]
         ev = evaluate(model, prob, p0, u, z, solver, tol)
@@ -126,7 +146,6 @@ def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
     else:
         hist_path.write_text(json.dumps(initial) + "\n")
         history = [initial]
-        write_json(meta_path, {"config": key})
     def reached(ev):
         return bool(prob.until) and all(a <= float(ev.quantities[k]) <= b for k, a, b in prob.until)
 
@@ -162,9 +181,7 @@ def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
         history.append(rec)
         with hist_path.open("a") as f:
             f.write(json.dumps(rec) + "\n")
-        tmp = ck_path.with_suffix(".tmp")
-        eqx.tree_serialise_leaves(tmp, (u, ev.z, state, jnp.asarray(it)))
-        os.replace(tmp, ck_path)
+        store.save_tree("checkpoint", (u, ev.z, state, jnp.asarray(it)))
         bar.update(1, f"obj {rec['objective']:.4g}  rho {rec['spectral_radius']:.4f}" + ("" if why is None else "  stuck"))
         if status == "stuck":
             break
@@ -174,7 +191,7 @@ def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
     p_best = params_at(prob, p0, jnp.array(best["u"]))
     log(f"optimize: best objective {best['objective']:.6g} at iteration {best['iteration']}; re-simulating it from scratch ...")
     check = verify(cfg, p_best, jnp.array(best["state"]), verify_steps) if verify_steps else None
-    return {
+    summary = {
         "command": "optimize",
         "model": cfg.model_name,
         "status": status,
@@ -183,9 +200,53 @@ def run(cfg, out: Path, log=note, verify_steps: int = 50) -> dict:
         "final": {**best, "verification": check},
         "last": history[-1],
         "history": history,
-        "wall_time_s": time.time() - t_start,
         "config": cfg.raw,
     }
+    return Design(summary, _periods(cfg, summary))
+
+
+def _periods(cfg, s: dict) -> dict:
+    """One period's plot segments of the start and (re-simulated) final gaits."""
+    import jax.numpy as jnp
+
+    from ..params import replace
+    from ..simulate import step_jit
+    from .records import segments_of
+
+    v = s["final"].get("verification") or {}
+    if not v:
+        return {}
+    out = {}
+    for label, rec in (("start", s["initial"]), ("final", {**s["final"], "state": v["state"]})):
+        p = replace(cfg.params, **rec["params"])
+        info = step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
+        out[label] = segments_of(cfg.model, p, cfg.solver, [info])[0]
+    return out
+
+
+def report(job: Job, d: Design, out) -> str:
+    """``optimized.toml``, the history, eigenvalues and angles, ``summary.json``."""
+    from .. import plots
+
+    cfg, s = job.cfg, d.summary
+    if s["status"] == "invalid_start":
+        clear(out, *FIGURES)
+        write_json(out / "summary.json", finished(s))
+        return f"{cfg.model.name}: no gait to start from: {s['reason']} -> {out}/summary.json"
+    (out / "optimized.toml").write_text(config_text(cfg, s))
+    plots.history(s["history"], out / "history.png")
+    fin, ini = s["final"], s["initial"]
+    v = fin.get("verification") or {}
+    if v:
+        plots.spectrum({"start": [complex(*e) for e in ini["eigenvalues"]],
+                        "final": [complex(*e) for e in v["eigenvalues"]]},
+                       out / "eigenvalues.png", title="step-map eigenvalues, start and final")
+        for label, segs in d.segments.items():
+            plots.angles(cfg.model, segs, out / f"angles_{label}.png", title=f"{label} gait: one period")
+    write_json(out / "summary.json", finished(s))
+    return (f"{cfg.model.name}: {s['status']}; objective {ini['objective']:.5g} -> {fin['objective']:.5g}, "
+            f"spectral radius {ini['spectral_radius']:.4f} -> {fin['spectral_radius']:.4f}; re-simulated: "
+            f"{v.get('status')}, {v.get('walk', {}).get('steps_completed')} steps -> {out}/summary.json")
 
 
 def config_text(cfg, summary: dict) -> str:

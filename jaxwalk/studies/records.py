@@ -1,0 +1,86 @@
+"""Records shared by the studies: a step as plain data, where a step failed, why
+there is no gait, and the sampled trajectory a figure draws (plain NumPy and
+floats, ready for ``summary.json``)."""
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..simulate import trajectory
+from ..status import NEWTON, OK, name
+
+
+def finite_or_none(v):
+    """A float for JSON; ``None`` where it is not finite (e.g. the residual of a
+    failed step)."""
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+def named(names, values) -> dict:
+    return {n: float(v) for n, v in zip(names, np.asarray(values))}
+
+
+def step_record(model, p, k, z_next, info) -> dict:
+    names = model.domain_names[info.first :]
+    rec = {
+        "step": k,
+        "status": name(info.status),
+        "durations": named(names, info.durations),
+        "period": float(jnp.sum(info.durations)),
+    }
+    if int(info.status) == OK:
+        rec["state"] = named(model.section.coordinates, z_next)
+        rec["step_length"] = float(model.step_length(info, p))
+    else:
+        i = int(info.failed_domain)
+        d, j = model.domains[i], i - info.first
+        x = info.x_exit[j]
+        n = len(d.coordinates)
+        rec["failure"] = {
+            "domain": d.name,
+            "time": float(info.t_entry[j] + info.durations[j]),
+            "state": {**named(d.coordinates, x[:n]), **named([f"{c}_dot" for c in d.coordinates], x[n:])},
+        }
+    return rec
+
+
+def segments_of(model, p, solver, infos, n=40, extremes=None):
+    """Plot segments ``(step, domain, ts, xs)`` and stance offsets of a walk. If
+    ``extremes`` is a list, one dict per step is appended to it:
+    ``{domain: {output: [min, max]}}`` over the sampled trajectory, for every scalar
+    output of the domain (energy, power, and for the biped the ground reactions:
+    normal force, friction ratio, centre of pressure, multipliers ...)."""
+    segs, offsets, t0, origin = [], [], 0.0, np.zeros(2)
+    for k, info in enumerate(infos):
+        offsets.append(origin.copy())
+        per = {}
+        for i, ts, xs, outs in trajectory(model, info, p, solver, n):
+            segs.append((k, i, np.asarray(ts) + t0, np.asarray(xs)))
+            per[model.domains[i].name] = {
+                key: [finite_or_none(np.min(v)), finite_or_none(np.max(v))]
+                for key, v in ((key, np.asarray(v)) for key, v in outs.items()) if v.ndim == 1
+            }
+        if extremes is not None:
+            extremes.append(per)
+        t0 += float(jnp.sum(info.durations))
+        origin = origin + np.asarray(model.advance(info, p))
+    return segs, offsets
+
+
+def failure_of(model, info) -> dict | None:
+    """``{"domain", "time", "state"}`` where a step failed (``None`` if it did not)."""
+    if int(info.status) == OK:
+        return None
+    return step_record(model, None, 0, None, info)["failure"]
+
+
+def why(summary: dict) -> str:
+    """One phrase: why a summary holds no gait (its status and what that means, the
+    failure's domain and time)."""
+    st = summary["status"]
+    said = f"{st} ({NEWTON.message(st)})" if st in NEWTON.code else st
+    f = summary.get("failure")
+    if f:
+        return f"{said} in domain {f['domain']} at t = {f['time']:.3g} s"
+    r = summary.get("residual")
+    return f"{said}, residual {r:.3g}" if r is not None else said
