@@ -139,6 +139,28 @@ def test_three_fields_and_a_sample_run(tmp_path):
     assert s["n_points"] == 6 and s["counts"].get("converged") == 6
 
 
+def test_a_sobol_sample_covers_the_box_more_evenly_than_a_random_one():
+    """Scrambled Sobol' points (``method = "sobol"``) lie in the box, are fixed by the
+    seed, and have a lower discrepancy than the same number of random points."""
+    from scipy.stats import qmc
+
+    from jaxwalk.config import from_dict
+    from jaxwalk.studies.search import points, spec
+
+    def sample(method, seed=0):
+        cfg = from_dict({"model": "compass", "search": {"sample": {
+            "n": 256, "seed": seed, "method": method, "box": {"slope": [0.02, 0.08], "hip_mass": [5.0, 20.0]}}}})
+        return points(spec(cfg))
+
+    sob, rnd = sample("sobol"), sample("random")
+    lo, hi = np.array([0.02, 5.0]), np.array([0.08, 20.0])
+    assert sob.shape == (256, 2) and np.all((sob >= lo) & (sob <= hi))
+    np.testing.assert_array_equal(sob, sample("sobol"))
+    assert not np.array_equal(sob, sample("sobol", seed=1))
+    d_sob, d_rnd = (qmc.discrepancy((x - lo) / (hi - lo)) for x in (sob, rnd))
+    assert d_sob < 0.5 * d_rnd, (d_sob, d_rnd)
+
+
 @pytest.mark.parametrize("table, message", [
     ("", "no [search] table"),
     ("[search]\n", "exactly one of"),
@@ -149,6 +171,8 @@ def test_three_fields_and_a_sample_run(tmp_path):
     ("[search.grid]\na = [0.5, 0.6, 2]\nb = [0.5, 0.6, 2]\nslope = [0.05, 0.06, 2]\nleg_mass = [5, 6, 2]\n",
      "1 to 3"),
     ("[search.grid]\nleg_mass = [-1.0, 5.0, 3]\n", "outside the range"),
+    ("[search.sample]\nn = 100\nmethod = 'sobol'\n[search.sample.box]\nslope = [0.05, 0.06]\n", "(e.g. 128)"),
+    ("[search.sample]\nmethod = 'halton'\n[search.sample.box]\nslope = [0.05, 0.06]\n", "must be one of random, sobol"),
     ("[search]\nbatch = 0\n[search.grid]\nslope = [0.05, 0.06, 2]\n", "search.batch"),
     ("[search.guesses]\nconfigs = ['nope.toml']\n[search.grid]\nslope = [0.05, 0.06, 2]\n", "not found"),
     ("[search.guesses]\nconfigs = ['configs/paper.toml']\n[search.grid]\nslope = [0.05, 0.06, 2]\n",

@@ -30,12 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Config, ConfigError, in_bounds, keys_of, load, number
+from ..config import Config, ConfigError, choice, in_bounds, keys_of, load, number
 from ..status import NEWTON
 from ..store import Store, atomic, hash_of, write_json
 from . import Chunked, chunked
 
 OUTCOMES, OUTCOME = NEWTON.names, NEWTON.code
+SAMPLERS = ("random", "sobol")  # [search.sample] method: uniform pseudo-random, or scrambled Sobol'
+
 
 # JAX (jaxwalk.analysis) is imported where the work starts: spec() checks a
 # [search] table without it.
@@ -48,7 +50,7 @@ LANE_ARRAYS = ("point", "pass_", "source", "z0", "z", "jacobian", "outcome", "re
 class Spec:
     fields: tuple[str, ...]
     grid: tuple[tuple[float, float, int], ...] | None  # (lo, hi, n) per field
-    sample: tuple[int, int, tuple[tuple[float, float], ...]] | None  # (n, seed, box)
+    sample: tuple[int, int, tuple[tuple[float, float], ...], str] | None  # (n, seed, box, method)
     guesses: np.ndarray  # (G, s)
     guess_names: tuple[str, ...]
     tol: float
@@ -136,12 +138,16 @@ def spec(cfg: Config, base_dir=".") -> Spec:
             raise ConfigError("search.grid: more than 1,000,000 points")
     else:
         s = t["sample"]
-        keys_of("search.sample", s, ("n", "seed", "box"))
+        keys_of("search.sample", s, ("n", "seed", "box", "method"))
         n = number("search.sample.n", s.get("n", 100), "int", lo=1, hi=1_000_000, open_lo=False)
         seed = number("search.sample.seed", s.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
+        method = choice("search.sample.method", s.get("method", "random"), SAMPLERS)
+        if method == "sobol" and n & (n - 1):
+            raise ConfigError(f"search.sample.n: Sobol points keep their balance only in powers of 2 "
+                              f"(e.g. {1 << n.bit_length()}), got {n}")
         box = s.get("box", {})
         ranges = _fields("search.sample.box", box, known, "[lo, hi]")
-        fields, sample = tuple(box), (n, seed, tuple(ranges))
+        fields, sample = tuple(box), (n, seed, tuple(ranges), method)
     guesses, labels = _guesses(cfg, t.get("guesses", {}), Path(base_dir))
     fp = cfg.settings["fixedpoint"]
     cont = t.get("continuation", True)
@@ -171,9 +177,15 @@ def points(sp: Spec) -> np.ndarray:
     """``(P, D)`` parameter values, a grid in ``ij`` order (the last field fastest)."""
     if sp.grid is not None:
         return np.array(list(itertools.product(*axes(sp))), float).reshape(-1, len(sp.fields))
-    n, seed, box = sp.sample
+    n, seed, box, method = sp.sample
     lo, hi = np.array([b[0] for b in box]), np.array([b[1] for b in box])
-    return lo + (hi - lo) * np.random.default_rng(seed).random((n, len(box)))
+    if method == "sobol":  # scrambled Sobol' points (scipy.stats.qmc), n a power of 2
+        from scipy.stats import qmc
+
+        u = qmc.Sobol(len(box), scramble=True, seed=seed).random_base2(n.bit_length() - 1)
+    else:
+        u = np.random.default_rng(seed).random((n, len(box)))
+    return lo + (hi - lo) * u
 
 
 def neighbours(sp: Spec, pts: np.ndarray) -> list[np.ndarray]:
