@@ -5,7 +5,8 @@
   own table) with the kit of :mod:`jaxwalk.config`: a bad input is one
   ``ConfigError`` line, raised before JAX is imported or anything is written;
 - ``run`` does all the numerics (figures' samples included); the only files it
-  writes are its resumable state under ``out/chunks`` (:class:`jaxwalk.store.Store`);
+  writes are what lets it resume: ``out/chunks`` (:class:`jaxwalk.store.Store`)
+  and, as they grow, continue's summary so far and optimize's ``history.jsonl``;
 - ``report`` writes ``summary.json`` (:func:`jaxwalk.store.write_json`) and the
   figures (:mod:`jaxwalk.plots`), and returns the line the command prints.
 
