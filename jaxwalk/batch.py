@@ -52,7 +52,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Array
 
 from .hybrid.graph import HybridModel
-from .simulate import Solver, StepInfo, through
+from .simulate import Solver, step
 from .status import BASIN, CODE, OK, STEP
 
 OUTCOMES, OUTCOME = BASIN.names, BASIN.code
@@ -65,22 +65,13 @@ def within(z, z_star, tol):
     return abs(z - z_star).max(axis=-1) < tol
 
 
-def step_from(model: HybridModel, z: Array, status: Array, p, solver: Solver) -> tuple[Array, StepInfo]:
-    """``jaxwalk.step`` given the lane's status so far, ``(s,), () -> (s,), info``:
-    a lane whose status is not ``OK`` integrates nothing and keeps ``z``."""
-    status = jnp.where(status != OK, status, jnp.where(jnp.all(jnp.isfinite(z)), OK, CODE["nonfinite"]))
-    x = model.domains[-1].reset(model.section.embed(z, p), p)
-    x_end, info = through(model, x, p, solver, 0, status)
-    return jnp.where(info.status == OK, model.section.project(x_end, p), z), info
-
-
 def advance(model: HybridModel, zs: Array, status: Array, done: Array, p, solver: Solver,
             steps: Array, rounds: Array, z_star: Array, stop_tol: Array):
     """Up to ``rounds`` more steps of each lane of ``zs (b, s)``, ``status (b,)``,
     ``done (b,)`` (steps completed), never past ``steps`` in all, and none once a
     lane has done a step and is within ``stop_tol`` of ``z_star (s,)`` (max-norm;
     ``stop_tol = 0``: never). Returns the new ``(zs, status, done)``."""
-    one = jax.vmap(lambda z, st: step_from(model, z, st, p, solver))
+    one = jax.vmap(lambda z, st: step(model, z, p, solver, prior=st))
 
     def walking(z, st, k):
         return (st == OK) & (k < steps) & ~((k > 0) & within(z, z_star, stop_tol))

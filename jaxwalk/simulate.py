@@ -323,15 +323,19 @@ def through(model: HybridModel, x: Array, p, solver: Solver, first: int, status)
     return f.x, info
 
 
-def step(model: HybridModel, z: Array, p, solver: Solver) -> tuple[Array, StepInfo]:
+def step(model: HybridModel, z: Array, p, solver: Solver, prior=None) -> tuple[Array, StepInfo]:
     """The step map ``P: z -> z'`` on the Poincare section.
 
-    **Arguments:** ``model``; section state ``z`` ``(s,)``; parameters ``p``; ``solver``.
+    **Arguments:** ``model``; section state ``z`` ``(s,)``; parameters ``p``; ``solver``;
+    ``prior``: a batched lane's status so far (``()``; not ``OK``: nothing is
+    integrated and ``z`` is kept), ``None`` for a plain step.
 
     **Returns:** ``(z', info)``: ``z'`` ``(s,)`` (on failure ``z`` itself) and the
     step's :class:`StepInfo` (``status`` names a failure, ``durations`` per domain).
     """
     status = jnp.where(jnp.all(jnp.isfinite(z)), OK, CODE["nonfinite"])
+    if prior is not None:
+        status = jnp.where(prior != OK, prior, status)
     x = model.domains[-1].reset(model.section.embed(z, p), p)
     x_end, info = through(model, x, p, solver, 0, status)
     return jnp.where(info.status == OK, model.section.project(x_end, p), z), info

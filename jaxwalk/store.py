@@ -1,5 +1,8 @@
-"""A resumable run's chunk files: one ``.npz`` per chunk, written atomically, in a
-folder whose manifest holds the run's hash (a folder of another run is refused)."""
+"""What the studies write: :func:`write_json` (the one JSON writer), :func:`hash_of`
+(the one input hash) and :class:`Store`, the one resumption scheme: a folder whose
+manifest holds the run's hash (a folder of another run is refused), with one file
+per chunk (``.npz``), phase (:meth:`Store.phase`) or pytree checkpoint
+(:meth:`Store.save_tree`), each written atomically."""
 
 import hashlib
 import json

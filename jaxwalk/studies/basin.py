@@ -219,18 +219,15 @@ def _missing(store: Store, n_chunks: int) -> list[int]:
     return [i for i in range(n_chunks) if not store.has(_chunk(i))]
 
 
-def _config_hash(cfg: Config) -> str:
-    """Hash of the validated config but ``basin.batch`` (which changes no result)."""
-    raw = {**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}
-    return hash_of(raw)
+def _config_hash(cfg: Config, *arrays) -> str:
+    """Hash of the validated config but ``basin.batch`` (which changes no result, so
+    that a run may resume on another number of devices), then of ``arrays``."""
+    return hash_of({**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}, *arrays)
 
 
 def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
-    """Hash of the validated config (but ``basin.batch``, which changes no result,
-    so that a run may resume on another number of devices), the fixed point and
-    every state."""
-    raw = {**cfg.raw, "basin": {k: v for k, v in cfg.raw["basin"].items() if k != "batch"}}
-    return hash_of(raw, z_star, zs)
+    """Hash of the config (:func:`_config_hash`), the fixed point and every state."""
+    return _config_hash(cfg, z_star, zs)
 
 
 # ---- the run --------------------------------------------------------------------------------
@@ -298,7 +295,6 @@ def warnings_of(sp: Spec, rho: float, z_star, names=(), angles=()) -> list[str]:
 class Basin:
     summary: dict  # summary.json but its files
     arrays: dict | None  # basin.npz (None: no gait)
-    res: object = None  # the per-state Result (jaxwalk.batch)
 
 
 def job(args) -> Chunked:
@@ -388,7 +384,7 @@ def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
               "failed_step": res.failed_step, "final_state": res.z, "group": group,
               "group_names": np.array(group_names), "outcome_names": np.array(OUTCOMES),
               "coordinates": np.array(cfg.model.section.coordinates), "z_star": z_star}
-    return Basin(summary, arrays, res)
+    return Basin(summary, arrays)
 
 
 def report(job: Chunked, b: Basin | None, out) -> str:
@@ -403,7 +399,7 @@ def report(job: Chunked, b: Basin | None, out) -> str:
         write_json(out / "summary.json", finished(s))
         return f"{cfg.model.name}: no gait to map the basin of: {s['reason']} -> {out}/summary.json"
     atomic(out / "basin.npz", lambda f: np.savez(f, **b.arrays))
-    s = {**s, "files": ["basin.npz", "summary.json"] + plots_of(cfg, job.spec, b.arrays["z_star"], b.res, out)}
+    s = {**s, "files": ["basin.npz", "summary.json"] + plots_of(cfg, job.spec, b.arrays, out)}
     write_json(out / "summary.json", s)
     radii = s.get("survival", {}).get("radii", [])
     curve = ", ".join(f"{r['radius']:g}: {r['fraction_converged']:.3f}" for r in radii)
@@ -457,12 +453,13 @@ def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> 
     return s
 
 
-def plots_of(cfg, sp, z_star, res, out: Path) -> list[str]:
-    """Slice maps and the survival curve; returns the file names."""
+def plots_of(cfg, sp, arrays: dict, out: Path) -> list[str]:
+    """Slice maps and the survival curve of ``basin.npz``'s ``arrays``; returns the file names."""
     from .. import plots
     from ..batch import OUTCOMES
 
-    names, files = cfg.model.section.coordinates, []
+    names, files, z_star = cfg.model.section.coordinates, [], arrays["z_star"]
+    outcome, survived = arrays["outcome"], arrays["survived"]
     offset = 0
     for k, sl in enumerate(sp.slices):
         xs, ys, _ = slice_grid(sl, z_star)
@@ -470,8 +467,8 @@ def plots_of(cfg, sp, z_star, res, out: Path) -> list[str]:
         sel = slice(offset, offset + n)
         offset += n
         f = f"slice_{k}_{names[sl.coords[0]]}_{names[sl.coords[1]]}.png"
-        plots.basin_slice(xs, ys, res.outcome[sel].reshape(len(xs), len(ys)),
-                          res.survived[sel].reshape(len(xs), len(ys)), OUTCOMES,
+        plots.basin_slice(xs, ys, outcome[sel].reshape(len(xs), len(ys)),
+                          survived[sel].reshape(len(xs), len(ys)), OUTCOMES,
                           [f"{names[i]} [{'rad' if names[i] in cfg.schema['angles'] else 'rad/s'}]" for i in sl.coords],
                           z_star[list(sl.coords)], sp.steps, out / f,
                           title=f"{cfg.model.name}: basin slice, {sp.steps} steps, tol {sp.tol:g}")
@@ -479,7 +476,7 @@ def plots_of(cfg, sp, z_star, res, out: Path) -> list[str]:
     if sp.survival is not None:
         rows = []
         for r in sp.survival.radii:
-            sel = res.outcome[offset: offset + sp.survival.samples]
+            sel = outcome[offset: offset + sp.survival.samples]
             offset += sp.survival.samples
             rows.append(np.bincount(sel.astype(int), minlength=len(OUTCOMES)))
         ci = [wilson(int(r[0]), int(r.sum())) for r in rows]

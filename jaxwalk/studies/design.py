@@ -13,7 +13,6 @@ the first accepted gait inside every bound (e.g. a stable one).
 """
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +51,7 @@ def job(args) -> Job:
 
 def _record(prob, p0, u, ev, it, accepted, halvings, why=None) -> dict:
     from ..design import params_at
+    from .records import finite_or_none
 
     p = params_at(prob, p0, u)
     ev_mag = np.sort(np.abs(np.asarray(ev.eigenvalues)))[::-1]
@@ -69,17 +69,19 @@ def _record(prob, p0, u, ev, it, accepted, halvings, why=None) -> dict:
         "params": {k: float(getattr(p, k)) for k in prob.names},
         "u": [float(v) for v in u],
         "state": [float(v) for v in ev.z],
-        "residual": float(ev.residual) if math.isfinite(float(ev.residual)) else None,
+        "residual": finite_or_none(ev.residual),
         "status": name(ev.status),
         "time_s": None,
     }
 
 
-def verify(cfg, p, z, steps: int = 50) -> dict:
+def verify(cfg, p, z, steps: int = 50) -> tuple[dict, object]:
     """Re-simulate from scratch: Newton at ``p`` from ``z``, eigenvalues, then a
-    walk of ``steps`` steps from the fixed point."""
+    walk of ``steps >= 1`` steps from the fixed point. **Returns:** the record and
+    the :class:`~jaxwalk.simulate.StepInfo` of the walk's first step (one period)."""
     from ..analysis.fixedpoint import eigenvalues, find_gait, gait_status
     from ..simulate import walk
+    from .records import finite_or_none
 
     fp = cfg.settings["fixedpoint"]
     g = find_gait(cfg.model, z, p, cfg.solver, fp["tol"], fp["max_iter"])
@@ -88,7 +90,7 @@ def verify(cfg, p, z, steps: int = 50) -> dict:
     drift = float(np.max(np.abs(np.asarray(zs[-1]) - np.asarray(g.z))))
     return {
         "status": gait_status(g, fp["tol"]),
-        "residual": float(g.residual) if math.isfinite(float(g.residual)) else None,
+        "residual": finite_or_none(g.residual),
         "state": [float(v) for v in g.z],
         "eigenvalues": [[float(e.real), float(e.imag)] for e in ev],
         "eigenvalue_magnitudes": [float(abs(e)) for e in ev],
@@ -97,7 +99,7 @@ def verify(cfg, p, z, steps: int = 50) -> dict:
         "walk": {"steps_requested": steps, "steps_completed": len(zs) - 1,
                  "status": name(infos[-1].status) if infos else "ok",
                  "max_drift_from_fixed_point": drift},
-    }
+    }, infos[0]
 
 
 def run(job: Job, out: Path) -> Design:
@@ -190,7 +192,7 @@ def run(job: Job, out: Path) -> Design:
     best = accepted[-1] if status == "reached" else min(accepted, key=lambda h: h["objective"])
     p_best = params_at(prob, p0, jnp.array(best["u"]))
     log(f"optimize: best objective {best['objective']:.6g} at iteration {best['iteration']}; re-simulating it from scratch ...")
-    check = verify(cfg, p_best, jnp.array(best["state"]), verify_steps) if verify_steps else None
+    check, period = verify(cfg, p_best, jnp.array(best["state"]), verify_steps) if verify_steps else (None, None)
     summary = {
         "command": "optimize",
         "model": cfg.model_name,
@@ -202,26 +204,22 @@ def run(job: Job, out: Path) -> Design:
         "history": history,
         "config": cfg.raw,
     }
-    return Design(summary, _periods(cfg, summary))
+    return Design(summary, {} if period is None else _periods(cfg, initial, p_best, period))
 
 
-def _periods(cfg, s: dict) -> dict:
-    """One period's plot segments of the start and (re-simulated) final gaits."""
+def _periods(cfg, initial: dict, p_final, final_step) -> dict:
+    """One period's plot segments of the start gait (stepped here) and of the final
+    one (``final_step``: the re-simulated walk's first step, at ``p_final``)."""
     import jax.numpy as jnp
 
     from ..params import replace
     from ..simulate import step_jit
     from .records import segments_of
 
-    v = s["final"].get("verification") or {}
-    if not v:
-        return {}
-    out = {}
-    for label, rec in (("start", s["initial"]), ("final", {**s["final"], "state": v["state"]})):
-        p = replace(cfg.params, **rec["params"])
-        info = step_jit(cfg.model, jnp.asarray(rec["state"]), p, cfg.solver)[1]
-        out[label] = segments_of(cfg.model, p, cfg.solver, [info])[0]
-    return out
+    p0 = replace(cfg.params, **initial["params"])
+    start_step = step_jit(cfg.model, jnp.asarray(initial["state"]), p0, cfg.solver)[1]
+    return {label: segments_of(cfg.model, p, cfg.solver, [info])[0]
+            for label, p, info in (("start", p0, start_step), ("final", p_final, final_step))}
 
 
 def report(job: Job, d: Design, out) -> str:

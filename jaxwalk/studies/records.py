@@ -32,15 +32,7 @@ def step_record(model, p, k, z_next, info) -> dict:
         rec["state"] = named(model.section.coordinates, z_next)
         rec["step_length"] = float(model.step_length(info, p))
     else:
-        i = int(info.failed_domain)
-        d, j = model.domains[i], i - info.first
-        x = info.x_exit[j]
-        n = len(d.coordinates)
-        rec["failure"] = {
-            "domain": d.name,
-            "time": float(info.t_entry[j] + info.durations[j]),
-            "state": {**named(d.coordinates, x[:n]), **named([f"{c}_dot" for c in d.coordinates], x[n:])},
-        }
+        rec["failure"] = failure_of(model, info)
     return rec
 
 
@@ -71,7 +63,14 @@ def failure_of(model, info) -> dict | None:
     """``{"domain", "time", "state"}`` where a step failed (``None`` if it did not)."""
     if int(info.status) == OK:
         return None
-    return step_record(model, None, 0, None, info)["failure"]
+    i = int(info.failed_domain)
+    d, j = model.domains[i], i - info.first
+    x, n = info.x_exit[j], len(d.coordinates)
+    return {
+        "domain": d.name,
+        "time": float(info.t_entry[j] + info.durations[j]),
+        "state": {**named(d.coordinates, x[:n]), **named([f"{c}_dot" for c in d.coordinates], x[n:])},
+    }
 
 
 def why(summary: dict) -> str:

@@ -72,6 +72,22 @@ def _full(z, p):
     return [float(v) for v in kf.MODEL.section.embed(jnp.asarray(z), p)]
 
 
+def _paper_z(cfg: Config):
+    """The paper's x* on the section, ``(s,)``: Newton's and the branch's start."""
+    import jax.numpy as jnp
+
+    from ..models import knees_feet as kf
+
+    return kf.MODEL.section.project(jnp.asarray(kf.PAPER_X_STAR), cfg.params)
+
+
+def _at_gamma(cfg: Config, gamma: float):
+    """The config's parameters with ``gamma`` replaced."""
+    from ..params import replace
+
+    return replace(cfg.params, gamma=gamma)
+
+
 def walk_phase(cfg: Config, steps: int) -> dict:
     """The walk from the paper's initial condition: its records, the first return
     (embedded), and the walk's plot segments."""
@@ -91,30 +107,22 @@ def walk_phase(cfg: Config, steps: int) -> dict:
 
 def newton_phase(cfg: Config) -> dict:
     """Newton at the config's gamma from the paper's x*."""
-    import jax.numpy as jnp
-
     from ..analysis.fixedpoint import find_gait, gait_status
-    from ..models import knees_feet as kf
     from .records import finite_or_none
 
     fp = cfg.settings["fixedpoint"]
-    z_star = kf.MODEL.section.project(jnp.asarray(kf.PAPER_X_STAR), cfg.params)
-    g0 = find_gait(cfg.model, z_star, cfg.params, cfg.solver, fp["tol"], fp["max_iter"])
+    g0 = find_gait(cfg.model, _paper_z(cfg), cfg.params, cfg.solver, fp["tol"], fp["max_iter"])
     return {"json": _json({"status": gait_status(g0, fp["tol"]), "residual": finite_or_none(g0.residual),
                            "iterations": int(g0.iterations)})}
 
 
 def branch_phase(cfg: Config, gamma_to: float, points: int) -> dict:
     """The branch of fixed points in gamma from the paper's x* to ``gamma_to``."""
-    import jax.numpy as jnp
-
     from ..analysis.continuation import continue_gait
-    from ..models import knees_feet as kf
     from .branch import summary_of
 
     fp = cfg.settings["fixedpoint"]
-    z_star = kf.MODEL.section.project(jnp.asarray(kf.PAPER_X_STAR), cfg.params)
-    b = continue_gait(cfg.model, z_star, cfg.params, cfg.solver, "gamma", float(cfg.params.gamma), gamma_to,
+    b = continue_gait(cfg.model, _paper_z(cfg), cfg.params, cfg.solver, "gamma", float(cfg.params.gamma), gamma_to,
                       points, fp["tol"], fp["max_iter"])
     return {"json": _json(summary_of(cfg, b))}
 
@@ -128,13 +136,12 @@ def branch_of(summary: dict):
                   summary["bifurcations"], summary["end"])
 
 
-def ground_check(model, p, info, solver) -> dict:
-    """Extremes per domain of the ground reactions along one step."""
-    from ..simulate import trajectory
-
+def ground_check(model, p, samples) -> dict:
+    """Extremes per domain of the ground reactions along one step, from its
+    :func:`jaxwalk.simulate.trajectory` ``samples``."""
     out = {}
     foot = float(p.r_h + p.r_t)
-    for i, ts, xs, o in trajectory(model, info, p, solver, n=80):
+    for i, ts, xs, o in samples:
         name = model.domains[i].name
         rec = {
             "min_normal_N": float(np.min(o["stance_normal"])),
@@ -166,8 +173,9 @@ def gait_phase(cfg: Config, branch: dict) -> dict:
     model, solver, gamma = cfg.model, cfg.solver, float(cfg.params.gamma)
     pick = int(np.argmin([abs(v - gamma) for v in branch["values"]]))
     v = branch["values"][pick]
-    pg = kf.Params(**{**cfg.raw["params"], "gamma": v})
+    pg = _at_gamma(cfg, v)
     _, info = step_jit(model, jnp.asarray(branch["states"][pick]), pg, solver)
+    samples = trajectory(model, info, pg, solver, 80)  # the ground check's and Fig. 6's
     durations = dict(zip(model.domain_names, map(float, info.durations)))
     gait = {
         "gamma": v,
@@ -177,11 +185,11 @@ def gait_phase(cfg: Config, branch: dict) -> dict:
         "durations": durations,
         "period": sum(durations.values()),
         "timing": kf.timing(durations),
-        "ground": ground_check(model, pg, info, solver),
+        "ground": ground_check(model, pg, samples),
     }
     segs, offs = segments_of(model, pg, solver, [info], n=60)
     multipliers = {}
-    for j, (i, ts, _, o) in enumerate(trajectory(model, info, pg, solver, 80)):
+    for j, (i, ts, _, o) in enumerate(samples):
         multipliers[f"m_domain_{j}"], multipliers[f"m_ts_{j}"] = np.array(i), np.asarray(ts)
         for key in ("lambda", "virtual_heel", "u"):
             if key in o:
@@ -266,7 +274,7 @@ def report(job: Job, r: Reproduction, out) -> str:
     if g is not None:
         from ..models import knees_feet as kf
 
-        pg = kf.Params(**{**cfg.raw["params"], "gamma": g["gamma"]})
+        pg = _at_gamma(cfg, g["gamma"])
         segs, offs = segments_from(r.phases["gait"])
         plots.strip(model, pg, segs, offs, out / "fig3_gait.png", frames_per_domain=4,
                     title=f"Fig. 3: one step of the gait at gamma = {g['gamma']:.4g}")

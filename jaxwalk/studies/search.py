@@ -299,7 +299,6 @@ def _concat(parts: list[dict]) -> dict:
 class Search:
     summary: dict  # summary.json but its files and wall time
     arrays: dict  # search.npz
-    points: np.ndarray  # (P, F) the parameter points
 
 
 def job(args) -> Chunked:
@@ -376,7 +375,7 @@ def run(job: Chunked, out, stream=None) -> Search | None:
               "first_chunk_s": first_s,
               "lanes_per_s": lanes_run / run_s if run_s > 0 else None}  # after the first chunk (compile)
     summary, arrays = summarize(cfg, sp, pts, nbrs, lanes, timing, store)
-    return Search(summary, arrays, pts)
+    return Search(summary, arrays)
 
 
 def report(job: Chunked, r: Search | None, out) -> str:
@@ -385,11 +384,11 @@ def report(job: Chunked, r: Search | None, out) -> str:
 
     if r is None:
         return f"search: stopped with chunks left; run the same command again to resume -> {out}"
-    cfg, s = job.cfg, r.summary
+    cfg, s, pts = job.cfg, r.summary, points(job.spec)
     atomic(out / "search.npz", lambda f: np.savez(f, **r.arrays))
-    s = {**s, "files": ["search.npz", "summary.json"] + plots_of(cfg, job.spec, r.points, r.arrays, out)}
+    s = {**s, "files": ["search.npz", "summary.json"] + plots_of(cfg, job.spec, pts, r.arrays, out)}
     s = finished(s)  # this process's: a resumed run counts only its own part
-    s["points_per_s"] = len(r.points) / s["wall_time_s"]
+    s["points_per_s"] = len(pts) / s["wall_time_s"]
     write_json(out / "summary.json", s)
     best = s["best"]
     b = "no gait" if best is None else (f"most stable rho {best['spectral_radius']:.4g} at "
