@@ -16,7 +16,9 @@ Laws here:
 - :class:`LambdaZeroing` (eq. 14), not a law but a *correction*: it is given the
   sum ``u`` of the other laws and adds one input so that a chosen multiplier
   component (of the domain's constraint, or of a virtual one) follows
-  ``lambda_r(t) = lambda_0 - a (t - t0)``.
+  ``lambda_r = lambda_0 - a (t - t0) - b (s(q) - s(q0))``: the paper's ramp in
+  time (``b = 0``), or, with ``a = 0``, a *time-independent* law whose reference
+  is a function of the state through a phase ``s`` (the paper's future work).
 
 :class:`Control` is a domain's composition: the sum of its laws plus an optional
 correction; its ``enter(t0, dyn, p)`` gives the correction's ``lambda_0`` (which
@@ -133,7 +135,18 @@ class LambdaZeroing(eqx.Module):
     """Eq. 14 as a correction: given the other laws' input ``u``, add ``v`` at input
     ``joint`` so that the multiplier component ``component`` follows
 
-        lambda_r(t) = lambda_0 - a (t - t0),      a = p.<rate>.
+        lambda_r = lambda_0 - a (t - t0) - b (s(q) - s(q0)),
+        a = p.<rate>,  b = p.<phase_rate> (0 without a ``phase``).
+
+    ``b = 0`` is the paper's law: the multiplier is a ramp in the time since the
+    domain's entry ``t0``. ``a = 0`` is its time-independent version: the reference
+    is a function of the state, through a *phase* ``s(q, p)`` that grows
+    monotonically through the domain (the biped's: the hip's forward position), so
+    a multiplier guard (``lambda = 0``) fires when the robot has moved ``lambda_0 /
+    b`` along its phase, however long that took. A slow, perturbed step keeps its
+    contact until it has got as far as a fast one; under the ramp it lets go on the
+    clock. The flow is then autonomous given the entry state (no clock in it),
+    which is what a phase-based (hybrid zero dynamics style) controller is.
 
     The multiplier is affine in the input, ``lambda(u + v e_j) = lambda(u) + s v``
     with ``s = d lambda / d u_j``, so ``v = (lambda_r - lambda(u)) / s`` and the
@@ -154,6 +167,8 @@ class LambdaZeroing(eqx.Module):
     constraint: Callable | None = None
     from_zero: bool = eqx.field(static=True, default=False)
     switch: str | None = eqx.field(static=True, default="lambda_zeroing")
+    phase: Callable | None = None
+    phase_rate: str | None = eqx.field(static=True, default=None)
 
     def terms(self, dyn, p):
         """``(A, Adot qd)`` of the constraint whose multiplier is controlled."""
@@ -166,9 +181,13 @@ class LambdaZeroing(eqx.Module):
         A, a = self.terms(dyn, p)
         return multiplier(dyn.M, dyn.h - dyn.B @ u, A, a)[self.component]
 
-    def reference(self, t, entry, p):
-        """``lambda_r(t)``."""
-        return entry.memory - _gain(p, self.rate) * (t - entry.t0)
+    def reference(self, t, dyn, entry, p):
+        """``lambda_r`` at time ``t`` and configuration ``dyn.q``."""
+        ref = entry.memory - _gain(p, self.rate) * (t - entry.t0)
+        if self.phase is None:
+            return ref
+        s0 = self.phase(entry.x0[: dyn.q.shape[0]], p)
+        return ref - _gain(p, self.phase_rate) * (self.phase(dyn.q, p) - s0)
 
     def enter(self, t0, dyn, p, u):
         if self.from_zero:
@@ -181,7 +200,7 @@ class LambdaZeroing(eqx.Module):
         e = jnp.zeros(dyn.B.shape[1]).at[self.joint].set(1.0)
         # d lambda / d u_j: the multiplier of the force -B e_j with no Adot qd term.
         s = multiplier(dyn.M, -dyn.B @ e, A, jnp.zeros_like(a))[self.component]
-        v = (self.reference(t, entry, p) - lam) / s
+        v = (self.reference(t, dyn, entry, p) - lam) / s
         if self.switch is not None:
             v = _gain(p, self.switch) * v
         return v * e

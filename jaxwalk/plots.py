@@ -285,6 +285,15 @@ OUTCOME_COLOURS = {
 }
 
 
+def _cells(xs, ys):
+    """``imshow`` extent that centres cell ``(i, j)`` on the grid point ``(xs[i], ys[j])``
+    (grid ``xs (nx,)``, ``ys (ny,)``, evenly spaced; ``None`` for a single row or column)."""
+    if len(xs) < 2 or len(ys) < 2:
+        return None
+    hx, hy = (xs[-1] - xs[0]) / (len(xs) - 1) / 2, (ys[-1] - ys[0]) / (len(ys) - 1) / 2
+    return [xs[0] - hx, xs[-1] + hx, ys[0] - hy, ys[-1] + hy]
+
+
 def basin_slice(xs, ys, outcome, survived, outcome_names, labels, star, steps, path, title=""):
     """A 2-D basin slice: outcome of each grid state (left; ``outcome (nx, ny)``
     codes into ``outcome_names``) and steps survived (right), fixed point starred."""
@@ -292,7 +301,7 @@ def basin_slice(xs, ys, outcome, survived, outcome_names, labels, star, steps, p
     from matplotlib.patches import Patch
 
     colours = [OUTCOME_COLOURS.get(n, "#aaaaaa") for n in outcome_names]
-    ext = [xs[0], xs[-1], ys[0], ys[-1]]
+    ext = _cells(xs, ys)
     fig, (ax, axs) = plt.subplots(1, 2, figsize=(11, 4.6))
     ax.imshow(np.asarray(outcome).T, origin="lower", extent=ext, aspect="auto", interpolation="nearest",
               cmap=ListedColormap(colours), vmin=-0.5, vmax=len(colours) - 0.5)
@@ -309,6 +318,25 @@ def basin_slice(xs, ys, outcome, survived, outcome_names, labels, star, steps, p
     ax.set_title("outcome (star: fixed point)", fontsize=9)
     axs.set_title(f"steps survived (of {steps})", fontsize=9)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def survival_overlay(curves: dict, path, title=""):
+    """Several survival curves on one axis, each with its Wilson 95 % band:
+    ``{label: (radii (k,), fraction (k,), ci (k, 2))}`` (the same samples for each,
+    so the curves compare gaits, not draws)."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for c, (label, (radii, frac, ci)) in enumerate(curves.items()):
+        ci = np.asarray(ci)
+        ax.fill_between(radii, ci[:, 0], ci[:, 1], color=f"C{c}", alpha=0.25)
+        ax.plot(radii, frac, "o-", color=f"C{c}", label=label)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("perturbation radius r [-] (z = z* + r scale u; scale in rad, rad/s)")
+    ax.set_ylabel("fraction converged [-] (band: Wilson 95 %)")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -358,7 +386,7 @@ def _search_panel(ax, xs, ys, rho, status, outcome_names, labels, fig):
     from matplotlib.colors import ListedColormap
 
     rho = np.where(np.isfinite(rho), rho, np.nan)
-    ext = [xs[0], xs[-1], ys[0], ys[-1]] if len(xs) > 1 and len(ys) > 1 else None
+    ext = _cells(xs, ys)
     colours = [OUTCOME_COLOURS.get(n, "#aaaaaa") for n in outcome_names]
     fail = np.where(np.isnan(rho), status, np.nan).T
     ax.imshow(fail, origin="lower", extent=ext, aspect="auto", interpolation="nearest",
@@ -404,7 +432,7 @@ def search_quantities(xs, ys, maps: dict, labels, path, title=""):
     cols = min(3, n)
     rows = -(-n // cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.8 * rows), squeeze=False)
-    ext = [xs[0], xs[-1], ys[0], ys[-1]] if len(xs) > 1 and len(ys) > 1 else None
+    ext = _cells(xs, ys)
     for a, (name, v) in zip(axs.ravel(), maps.items()):
         im = a.imshow(np.asarray(v, float).T, origin="lower", extent=ext, aspect="auto", interpolation="nearest")
         fig.colorbar(im, ax=a, label=f"{name} [{UNITS[name]}]" if name in UNITS else name)

@@ -27,6 +27,7 @@ from jaxwalk.hybrid.domain import split
 from jaxwalk.mechanics import Lagrangian
 from jaxwalk.models import knees_feet as kf
 from jaxwalk.params import replace
+from jaxwalk.simulate import flow_mode
 from jaxwalk.status import OK, name
 
 P = kf.Params()
@@ -92,13 +93,13 @@ def _energies(dom):
 @functools.cache
 def _ramp(dom):
     """Per sample: (controlled multiplier, domain multiplier component or nan,
-    lambda_0 - a (t - t0)) along the flow."""
+    the law's reference lambda_0 - a (t - t0) - b (s - s0)) along the flow."""
     lz = kf.CONTROLS[dom].correction
 
     def one(t, x, entry, p):
         dyn, u, _, lam = kf.solve(dom, t, x, entry, p)
         own = lam[lz.component] if lz.constraint is None else jnp.nan
-        return lz.multiplier(dyn, u, p), own, lz.reference(t, entry, p)
+        return lz.multiplier(dyn, u, p), own, lz.reference(t, dyn, entry, p)
 
     return eqx.filter_jit(jax.vmap(one, in_axes=(0, 0, None, None)))
 
@@ -260,6 +261,86 @@ def test_lambda_zeroing_follows_the_ramp(first_step, dom):
         assert a < 0 and float(controlled) > lam0  # the toe pushes harder
 
 
+# ------------------------------------------------------------------ (d') the time-independent lambda law
+
+
+def _hip_x(dom, x):
+    return float(kf.frame(dom, split(jnp.asarray(x))[0], P)["hip"][0])
+
+
+@pytest.fixture(scope="module")
+def phase_law(paper_flow, first_step):
+    """The paper's gains with every ramp replaced by the phase law (a = 0), its
+    rates b matched on the first step so that each multiplier moves by as much
+    over its domain (a T = b dx_hip), and the step under it from the same state."""
+    _, info = first_step
+    rates = {}
+    for dom, a in LZ.items():
+        i = INDEX[dom]
+        dx = _hip_x(dom, info.x_exit[i]) - _hip_x(dom, info.x_entry[i])
+        assert dx > 0  # the phase grows through the domain
+        rates[a] = 0.0
+        rates["b" + a[1:]] = float(getattr(P, a)) * float(info.durations[i]) / dx
+    p = replace(P, **rates)
+    z1, info_p = _step(kf.MODEL.section.project(paper_flow.x, P), p)
+    assert int(info_p.status) == OK, name(info_p.status)
+    return p, info_p
+
+
+@pytest.mark.parametrize("dom", ["hl", "hs", "ts", "tl"])
+def test_time_independent_lambda_law_follows_the_phase_not_the_clock(phase_law, dom):
+    p, info = phase_law
+    ts, xs, entry = _samples(info, dom, p)
+    b = float(getattr(p, "b_" + dom))
+    lam0 = float(entry.memory)
+    controlled, _, ref = (np.asarray(v) for v in _ramp(dom)(ts, xs, entry, p))
+    # the reference is lambda_0 - b (x_hip - x_hip at entry), no clock in it
+    s = np.array([_hip_x(dom, x) for x in xs])
+    np.testing.assert_allclose(ref, lam0 - b * (s - s[0]), atol=1e-12)
+    err = np.max(np.abs(controlled - ref))
+    assert err < 1e-8, err  # as the ramp's (the same solve)
+    if dom in ("hl", "tl"):  # the multiplier guards fire where the hip has moved lambda_0 / b
+        assert lam0 > 0
+        assert s[-1] - s[0] == pytest.approx(lam0 / b, rel=1e-9)
+
+
+@pytest.mark.parametrize("dom", ["hl", "hs", "ts", "tl"])
+def test_time_independent_lambda_law_does_not_depend_on_the_entry_time(phase_law, dom):
+    """The same state entered at t0 = 0 and at t0 = 5: the same vector field at
+    every later state whatever the time elapsed (the paper's ramp: not), on the
+    domain and on the mode table the step runs, and the same flow to its guard."""
+    p, info = phase_law
+    i, modes = INDEX[dom], kf.MODEL.modes
+    _, xs, _ = _samples(info, dom, p)
+    x0, x = xs[0], xs[15]
+    domain = kf.DOMAINS[dom]
+
+    def fields(p_):
+        out = []
+        for t0 in (0.0, 5.0):
+            entry, memory = domain.entry(t0, x0, p_), modes.enter(i, t0, modes.pad(x0, i), p_)
+            for tau in (0.01, 0.05):
+                out.append(np.asarray(domain.vector_field(t0 + tau, x, entry, p_)))
+                out.append(np.asarray(modes.unpad(modes.vector_field(i, t0 + tau, modes.pad(x, i), memory, p_), i)))
+        return out
+
+    phase = fields(p)
+    assert all(np.max(np.abs(f - phase[1])) <= 1e-11 * np.max(np.abs(phase[1])) for f in phase)  # table vs domain: rounding
+    assert all(np.array_equal(f, phase[k % 2]) for k, f in enumerate(phase))  # no clock: bitwise
+    ramp = fields(P)
+    assert np.max(np.abs(ramp[0] - ramp[2])) > 1e-6  # the paper's law: the time since entry matters
+    flows = [_mode_flow(jnp.asarray(i), t0, modes.pad(x0, i), p) for t0 in (0.0, 5.0)]
+    assert all(int(f.status) == OK for f in flows)
+    # the solver's times differ by the rounding of t0 + t (ulp(5) = 9e-16)
+    assert float(flows[1].t - 5.0) == pytest.approx(float(flows[0].t), abs=1e-10)
+    assert float(jnp.max(jnp.abs(flows[1].x - flows[0].x))) < 1e-10
+
+
+@eqx.filter_jit
+def _mode_flow(d, t0, x0, p):
+    return flow_mode(kf.MODEL.modes, d, t0, x0, p, SOLVER)
+
+
 # ------------------------------------------------------------------ (e) controlled symmetries
 
 
@@ -326,6 +407,82 @@ def test_flat_foot_centre_of_pressure_balances_the_foot(first_step):
         xa = kf.frame("kl", dyn.q, P)["s_ankle"][0]
         x_p = xa + (-P.r_a * F[0] + P.r_f * P.m_f * P.g - u[0]) / F[1]
         assert float(r["cop"]) == pytest.approx(float(x_p), abs=1e-10)
+
+
+# ------------------------------------------------------------------ (e') feasibility on the feet
+
+_FREE = {"kl": ("ns_toe", "ns_heel"), "hl": ("ns_toe", "ns_heel"), "hs": ("ns_toe", "s_heel"),
+         "ts": ("ns_heel",), "tl": ("ns_heel",)}  # free foot points (the guard's and the held ones not)
+
+
+@functools.cache
+def _balance(dom):
+    """Per sample: (stance normal, friction ratio, centre of pressure ahead of the
+    stance heel, pinned point's normal, held toe's (normal, ratio), least free
+    point height, knee margin) from the momentum balance of the seven point
+    masses, sum m_i (a_i + g y) = ground forces, with a_i differentiated twice
+    from their positions along the closed loop's (qdd, lambda)."""
+    n = len(kf.COORDINATES[dom])
+
+    def one(t, x, entry, p):
+        q, qd = x[:n], x[n:]
+        _, _, qdd, lam = kf.solve(dom, t, x, entry, p)
+        pos = lambda q_: kf.frame(dom, q_, p)["masses"]
+        vel = lambda q_, v_: jax.jvp(pos, (q_,), (v_,))[1]
+        acc = jax.jvp(vel, (q, qd), (qd, qdd))[1]
+        m = jnp.stack([p.M, p.m_t, p.m_c, p.m_f, p.m_t, p.m_c, p.m_f])[:, None]
+        f = m * (acc + jnp.stack([0.0, p.g]))
+        pts = kf.frame(dom, q, p)
+        toe = lam if dom in ("ts", "tl") else jnp.zeros(2)
+        cross = lambda r, v: r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
+        F = f.sum(0) - toe
+        moment = cross(pos(q), f).sum() - cross(pts["ns_toe"], toe)
+        pinned = F[1] - (lam[0] if dom == "hl" else 0.0)
+        knee = q[3] - q[2] if dom == "ts" else q[2] - q[1]
+        low = jnp.min(jnp.stack([pts[k][1] for k in _FREE[dom]]))
+        return (F[1], jnp.abs(F[0]) / F[1], moment / F[1] - pts["s_heel"][0], pinned,
+                toe[1], jnp.abs(toe[0]) / toe[1], low, knee)
+
+    return eqx.filter_jit(jax.vmap(one, in_axes=(0, 0, None, None)))
+
+
+def test_feasibility_margins_are_the_ground_reactions_at_the_sampled_states(paper_flow, first_step):
+    """Each feasibility margin of the gait quantities equals its direct computation
+    at the step's sampled states, and each smooth minimum lies within its stated
+    bound, [exact - tau log n, exact]. The direct side integrates each domain
+    again (rtol 1e-12, the gait quantities' at rtol 1e-10: states agree to ~1e-9)
+    and takes the ground reaction from the point masses' momentum balance, not
+    from the model's ``reactions``; forces of ~10 N: 1e-6 N, metres 1e-7."""
+    from jaxwalk.studies.records import feasibility_of
+
+    _, info = first_step
+    block = feasibility_of(kf.MODEL, kf.MODEL.section.project(paper_flow.x, P), P, SOLVER)
+    n = 41  # samples per domain, as the gait quantities take them
+    got = {dom: [np.asarray(v) for v in _balance(dom)(*_samples(info, dom, P, n), P)] for dom in kf.ORDER}
+    normal = np.concatenate([got[d][0] for d in kf.ORDER] + [got["ts"][4]])
+    ratio = np.concatenate([got[d][1] for d in kf.ORDER] + [got["ts"][5]])
+    cop = np.concatenate([got[d][2] for d in ("kl", "hl", "tl")])
+    foot = float(P.r_h + P.r_t)
+    direct = {
+        "min_normal": normal.min(),
+        "friction_margin": float(P.mu) - ratio.max(),
+        "cop_margin": np.minimum(cop, foot - cop).min(),
+        "pinned_margin": np.concatenate([got[d][3] for d in ("hl", "hs", "ts")]).min(),
+        "margin_scuff": np.concatenate([got[d][6][1:] for d in kf.ORDER]).min(),  # entry samples left out
+        "margin_hyperextension": np.concatenate([got[d][7][1:] for d in ("ts", "tl")]).min(),
+    }
+    tol = {"min_normal": 1e-6, "friction_margin": 1e-7, "cop_margin": 1e-7, "pinned_margin": 1e-6,
+           "margin_scuff": 1e-7, "margin_hyperextension": 1e-7}
+    assert set(block["margins"]) == set(direct)
+    for k, v in direct.items():
+        exact, smooth = block["margins"][k], block["smooth"][k]
+        assert exact == pytest.approx(v, abs=tol[k]), k
+        assert exact - kf.FEASIBILITY[k] * np.log(5 * n) <= smooth <= exact, k
+    # the paper's gains are not feasible on their feet: the centre of pressure leaves
+    # the foot (and the pinned toe pulls in hl), though the foot is pressed down
+    assert not block["feasible"] and {"cop_margin", "pinned_margin"} <= set(block["violated"])
+    assert block["violated"] == [k for k in direct if block["margins"][k] < 0]
+    assert block["margins"]["min_normal"] > 0
 
 
 # ------------------------------------------------------------------ (f) the paper's start

@@ -35,16 +35,18 @@ def _close(new, old):
 @pytest.mark.parametrize("ground_checks", [False, True])
 def test_mode_table_equals_the_domains_pointwise(ground_checks):
     model = kf.build(ground_checks=ground_checks)
-    modes, p = model.modes, kf.Params(gamma=0.07)
+    # both lambda laws at once: the ramp in time and the phase (hip position) law
+    modes, p = model.modes, kf.Params(gamma=0.07, b_hl=300.0, b_hs=50.0, b_ts=-200.0, b_tl=90.0)
     key = jax.random.PRNGKey(0)
     for d, name in enumerate(kf.ORDER):
         dom = model.domains[d]
         for _ in range(3):
             key, k = jax.random.split(key)
             x = jnp.asarray(STATES[name]) + 0.05 * jax.random.normal(k, (len(STATES[name]),))
-            entry = dom.entry(0.0, x, p)
+            x_in = x + 0.02 * jax.random.normal(jax.random.split(k)[0], x.shape)  # entered here
+            entry = dom.entry(0.0, x_in, p)
             xp = modes.pad(x, d)
-            memory = modes.enter(d, 0.0, xp, p)
+            memory = modes.enter(d, 0.0, modes.pad(x_in, d), p)
             lam0 = 0.0 if entry.memory is None else entry.memory
             assert _close(memory[1], lam0), name
             t = 0.013  # lambda-zeroing's reference has moved on from lambda_0

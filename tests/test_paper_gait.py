@@ -57,3 +57,20 @@ def test_the_searched_gait_at_the_papers_gamma_is_stable_and_walks():
     zs, infos = walk(cfg.model, z, cfg.params, cfg.solver, 50)
     assert len(infos) == 50 and all(int(i.status) == OK for i in infos)
     assert np.max(np.abs(np.asarray(zs[-1]) - np.asarray(z))) < 1e-8
+
+
+def test_the_gait_under_the_time_independent_lambda_law_is_a_stable_fixed_point_that_walks():
+    """configs/paper_gamma008_phase.toml: the searched gait's gains with every
+    lambda-zeroing ramp in time replaced by the phase law (a = 0, b != 0 in every
+    domain that has one): a stable fixed point to 1e-10 that walks 50 steps."""
+    cfg = load(PAPER.with_name("paper_gamma008_phase.toml"))
+    p = cfg.params
+    for d in ("hl", "hs", "ts", "tl"):
+        assert float(getattr(p, f"a_{d}")) == 0.0 and float(getattr(p, f"b_{d}")) != 0.0
+    z = jnp.asarray(cfg.initial)
+    J, z1, info = linearise(cfg.model, z, p, cfg.solver)
+    assert int(info.status) == OK and float(jnp.max(jnp.abs(z1 - z))) < 1e-10
+    assert float(np.abs(eigenvalues(J)).max()) < 1.0
+    zs, infos = walk(cfg.model, z, p, cfg.solver, 50)
+    assert len(infos) == 50 and all(int(i.status) == OK for i in infos)
+    assert np.max(np.abs(np.asarray(zs[-1]) - np.asarray(z))) < 1e-8

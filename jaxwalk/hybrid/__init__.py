@@ -2,6 +2,6 @@
 
 from .constraints import Manipulator, Mechanics, multiplier
 from .domain import Domain, Entry, closed_loop, mechanical, split
-from .graph import HybridModel, Measures, Section
+from .graph import HybridModel, Measures, Section, softmin
 from .impact import ImpactReset, coordinate_map, impact_reset, plastic_impact
 from .modes import Modes

@@ -13,6 +13,7 @@ the state: the guard fixes the rest): ``embed(z, p) -> x`` and
 from collections.abc import Callable
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from .domain import Domain
@@ -28,13 +29,27 @@ class Section(eqx.Module):
 class Measures(eqx.Module):
     """A model's own gait quantities, from the outputs sampled along a step:
     ``fn(samples, info, p) -> {name: scalar}`` with ``samples = {domain: (ts (n,),
-    outputs of (n, ...))}`` (see :mod:`jaxwalk.analysis.sensitivity`)."""
+    outputs of (n, ...))}`` (see :mod:`jaxwalk.analysis.sensitivity`).
+
+    ``feasibility``: the gait quantities (measures, or failure margins
+    ``margin_<failure>``) that say whether the gait is physically possible, each a
+    margin (>= 0: feasible), each with a smooth version ``smooth_<name>`` among the
+    measures (:func:`softmin` over the same samples, for optimising)."""
 
     docs: tuple = eqx.field(static=True, converter=lambda d: tuple(dict(d).items()))  # ((name, description), ...): hashable
     fn: Callable
+    feasibility: tuple[str, ...] = eqx.field(static=True, default=())
 
     def __call__(self, samples, info, p):
         return self.fn(samples, info, p)
+
+
+def softmin(x, tau):
+    """A smooth minimum of the samples ``x`` ``(n,)`` at temperature ``tau`` (the
+    units of ``x``): ``-tau log sum exp(-x / tau)``, within ``[min - tau log n,
+    min]`` (at most ``min``: a constraint on it is conservative), differentiable
+    everywhere, where the exact minimum's gradient jumps between samples."""
+    return -tau * jax.nn.logsumexp(-jnp.ravel(x) / tau)
 
 
 def _level(p):

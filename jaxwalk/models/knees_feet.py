@@ -43,6 +43,13 @@ hs spring-damper + lambda-zeroing (stance ankle, virtual ``lambda_heel``,
 ``lambda_toe_y``); tl spring-damper + partial controlled symmetries (first 3
 coordinates) + lambda-zeroing (swing ankle, ``lambda_toe_y``).
 
+The lambda law in domain X drives its multiplier along ``lambda_0 - a_X (t - t0) -
+b_X (s - s0)``, ``s`` the hip's forward position over the domain's stance root and
+``s0`` its value at entry. ``b_X = 0`` (the default) is the paper's ramp in time;
+``a_X = 0`` with ``b_X != 0`` is the time-independent law (no clock: the
+multiplier guards of hl and tl fire when the hip has moved ``lambda_0 / b_X``).
+A config chooses per domain by the two rates.
+
 Ground reactions (diagnostic outputs, and failures): the total ground force on
 the robot is ``sum m_i (a_i + g y)`` and its moment about the origin
 ``sum r_i x m_i (a_i + g y)`` (point masses, no link inertia); subtracting the
@@ -81,7 +88,7 @@ from ..control import (
     SpringDamper,
 )
 from ..hybrid import (HybridModel, Measures, Mechanics, Modes, Section, coordinate_map, impact_reset,
-                      mechanical, plastic_impact)
+                      mechanical, plastic_impact, softmin)
 from ..hybrid.domain import closed_loop, split
 from ..mechanics import PointMasses, point_mass_terms, point_velocity_derivative, unit
 from ..params import fall_height, gravity, mass, param, small_angle
@@ -110,6 +117,11 @@ class Params(eqx.Module):
     a_hs: float = param(60.0, "lambda-zeroing rate in hs (virtual heel multiplier) [N/s]", lo=-1e6, hi=1e6, open_lo=False)
     a_ts: float = param(-150.0, "lambda-zeroing rate in ts (negative: pushes harder) [N/s]", lo=-1e6, hi=1e6, open_lo=False)
     a_tl: float = param(65.0, "lambda-zeroing rate in tl [N/s]", lo=-1e6, hi=1e6, open_lo=False)
+    # the time-independent lambda law (see LAMBDA LAW below): 0 is the paper's law
+    b_hl: float = param(0.0, "lambda law phase rate in hl, per metre the hip moves forward [N/m]", lo=-1e6, hi=1e6, open_lo=False)
+    b_hs: float = param(0.0, "lambda law phase rate in hs [N/m]", lo=-1e6, hi=1e6, open_lo=False)
+    b_ts: float = param(0.0, "lambda law phase rate in ts [N/m]", lo=-1e6, hi=1e6, open_lo=False)
+    b_tl: float = param(0.0, "lambda law phase rate in tl [N/m]", lo=-1e6, hi=1e6, open_lo=False)
     alpha: float = param(1.0, "scuffing prevention strength [N m]", lo=0.0, hi=1e4, open_lo=False)
     rho: float = param(100.0, "scuffing prevention decay [1/m]", lo=0.0, hi=1e5, open_lo=False)
     lambda_zeroing: float = param(1.0, "lambda-zeroing switch (1 on, 0 off)", lo=0.0, hi=1.0, open_lo=False,
@@ -271,6 +283,16 @@ MECHANICS = {
 # which lifts the toe of a foot near flat: d toe_y / d th_nsf = r_a cos + r_t sin < 0.
 SCUFF_SIGN = 1.0
 
+# The lambda law's phase in each domain: the hip's forward position over the
+# domain's stance root (toe in hl, hs; heel in ts, tl), which grows monotonically
+# while the robot walks forward.
+PHASE_RATES = {n: f"b_{n}" for n in ("hl", "hs", "ts", "tl")}
+
+
+def _lz(name, **kw):
+    return LambdaZeroing(rate=f"a_{name}", phase=_point(name, "hip", 0), phase_rate=PHASE_RATES[name], **kw)
+
+
 CONTROLS = {
     "kl": Control(
         (
@@ -284,19 +306,19 @@ CONTROLS = {
             SpringDamper(joints("hl"), (0, 2)),
             PartialControlledSymmetries(LAGRANGIANS["hl"], coordinates=(1, 2, 3), inputs=(0, 1, 2)),
         ),
-        LambdaZeroing(joint=0, component=0, rate="a_hl"),
+        _lz("hl", joint=0, component=0),
     ),
     "hs": Control(
         (SpringDamper(joints("hs"), (0, 2)),),
-        LambdaZeroing(joint=0, component=0, rate="a_hs", constraint=heel_height_hl, from_zero=True),
+        _lz("hs", joint=0, component=0, constraint=heel_height_hl, from_zero=True),
     ),
-    "ts": Control((SpringDamper(joints("ts"), (0, 3)),), LambdaZeroing(joint=3, component=1, rate="a_ts")),
+    "ts": Control((SpringDamper(joints("ts"), (0, 3)),), _lz("ts", joint=3, component=1)),
     "tl": Control(
         (
             SpringDamper(joints("tl"), (0, 3)),
             PartialControlledSymmetries(LAGRANGIANS["tl"], coordinates=(0, 1, 2), inputs=(0, 1, 2)),
         ),
-        LambdaZeroing(joint=3, component=1, rate="a_tl"),
+        _lz("tl", joint=3, component=1),
     ),
 }
 
@@ -564,7 +586,18 @@ _MEASURES = {
     "min_normal": "least normal force at a held contact over the step (stance foot; swing toe in ts) [N]",
     "max_friction": "largest friction ratio |f_x|/f_y at a held contact over the step (as min_normal)",
     "cop_margin": "least distance of the centre of pressure inside a flat stance foot (kl, hl, tl) [m]",
+    "friction_margin": "mu less the largest friction ratio (as max_friction): > 0 inside the friction cone",
+    "pinned_margin": "least normal force at a pinned stance point: the toe in hl (its share of the foot's) "
+                     "and hs, the heel in ts [N]",
 }
+# The gait is physically possible on its feet iff each of these is >= 0; with the
+# softmin temperature of each (its units; the smooth minimum lies within tau log n
+# below the exact one, n the samples: 5 x 41 -> 5.3 tau at most).
+FEASIBILITY = {"min_normal": 0.01, "friction_margin": 1e-3, "cop_margin": 1e-3, "pinned_margin": 0.01,
+               "margin_scuff": 1e-4, "margin_hyperextension": 1e-4}
+_MEASURES.update({f"smooth_{k}": f"smooth minimum (softmin, temperature {tau:g}) of {k}'s samples: "
+                                 f"differentiable, at most {k} and within {tau:g} log n of it"
+                  for k, tau in FEASIBILITY.items()})
 
 
 def _measures(S, info, p):
@@ -577,13 +610,21 @@ def _measures(S, info, p):
     normal = [o["stance_normal"] for _, o in S.values()] + [S["ts"][1]["swing_toe_normal"]]
     friction = [o["stance_friction"] for _, o in S.values()] + [S["ts"][1]["swing_toe_friction"]]
     foot = p.r_h + p.r_t
-    cops = [S[d][1]["stance_cop"] for d in ("kl", "hl", "tl")]
-    return {
-        "timing_error": err,
-        "min_normal": jnp.min(jnp.concatenate(normal)),
-        "max_friction": jnp.max(jnp.concatenate(friction)),
-        "cop_margin": jnp.min(jnp.minimum(jnp.concatenate(cops), foot - jnp.concatenate(cops))),
+    cops = jnp.concatenate([S[d][1]["stance_cop"] for d in ("kl", "hl", "tl")])
+    # the feasibility margins' samples; the failure margins' without each domain's
+    # entry sample, as margin_<failure> (a failure armed at entry may start at 0)
+    margins = {
+        "min_normal": jnp.concatenate(normal),
+        "friction_margin": p.mu - jnp.concatenate(friction),
+        "cop_margin": jnp.minimum(cops, foot - cops),
+        "pinned_margin": jnp.concatenate([S[d][1]["point_normal"] for d in ("hl", "hs", "ts")]),
+        **{k: jnp.concatenate([o[k][1:] for _, o in S.values() if k in o])
+           for k in ("margin_scuff", "margin_hyperextension")},
     }
+    out = {"timing_error": err, "max_friction": jnp.max(jnp.concatenate(friction))}
+    out.update({k: jnp.min(v) for k, v in margins.items() if not k.startswith("margin_")})
+    out.update({f"smooth_{k}": softmin(v, FEASIBILITY[k]) for k, v in margins.items()})
+    return out
 
 
 # ---------------------------------------------------------------- the cycle as data
@@ -698,7 +739,8 @@ def _spd_solve(K, b):
 class Cycle(Modes):
     """The biped's five domains (``ORDER``) as one mode table: the equations of
     ``DOMAINS`` and ``RESETS`` (a test holds them equal), written once over the
-    padded coordinates. ``memory`` is ``(t0, lambda_0)`` of the domain's entry.
+    padded coordinates. ``memory`` is ``(t0, lambda_0, s0)`` of the domain's entry
+    (``s0``: the lambda law's phase, the hip's forward position, at entry).
 
     The closed loop and the methods built on it are each one ``eqx.filter_jit``
     function: inside a step they are traced once per transformation (primal,
@@ -709,6 +751,7 @@ class Cycle(Modes):
 
     table: tuple = eqx.field(static=True)  # ((column, nested tuple with a row per domain), ...)
     rates: tuple = eqx.field(static=True)
+    phase_rates: tuple = eqx.field(static=True)
     dims: tuple[int, ...] = eqx.field(static=True)
     failures: tuple[str, ...] = eqx.field(static=True)
     max_duration: float = eqx.field(static=True, default=2.0)
@@ -767,13 +810,15 @@ class Cycle(Modes):
         T = self._terms(d, x, p)
         r, u = T["r"], T["u"]
         # lambda-zeroing (eq. 14): one more input at lz_j, so that the multiplier
-        # follows lambda_0 - a (t - t0); its gain s = d lambda / d u_j
+        # follows lambda_0 - a (t - t0) - b (x_hip - x_hip0); its gain s = d lambda / d u_j
         e = r["lz_e"]
         f_u = T["Minvh"] - T["MinvB"] @ u  # M^-1 (h - B u)
         lz = self._multipliers(T, (jnp.stack([f_u, -T["MinvB"] @ e], 1), jnp.array([1.0, 0.0])), r["lz_rows"])
         lam_u, s = r["lz_sel"] @ lz
-        rate = jnp.stack([jnp.zeros(()) if n is None else getattr(p, n) for n in self.rates]) @ r["rate_sel"]
-        v = (memory[1] - rate * (t - memory[0]) - lam_u) / jnp.where(r["lz_on"], s, 1.0)
+        rate, b = (jnp.stack([jnp.zeros(()) if n is None else getattr(p, n) for n in names]) @ r["rate_sel"]
+                   for names in (self.rates, self.phase_rates))
+        ref = memory[1] - rate * (t - memory[0]) - b * (T["pts"]["hip"][0] - memory[2])
+        v = (ref - lam_u) / jnp.where(r["lz_on"], s, 1.0)
         v = jnp.where(r["lz_on"], p.lambda_zeroing * v, 0.0)
         u = u + v * e
         f = f_u - v * (T["MinvB"] @ e)
@@ -789,7 +834,7 @@ class Cycle(Modes):
     def enter(self, d, t0, x0, p):
         T = self._terms(d, x0, p)
         lam0 = jnp.where(T["r"]["lz_on"] & ~T["r"]["lz_zero"], self._lz0(T), 0.0)
-        return jnp.stack([jnp.asarray(t0, float), lam0])
+        return jnp.stack([jnp.asarray(t0, float), lam0, T["pts"]["hip"][0]])
 
     def vector_field(self, d, t, x, memory, p):
         return jnp.concatenate([split(x)[1], self._closed_loop(d, t, x, memory, p)[2]])
@@ -844,7 +889,8 @@ def _tuples(v):
 def cycle(ground_checks: bool = False) -> Cycle:
     """The mode table of :func:`build`'s walker."""
     table = tuple((k, _tuples(v)) for k, v in _table(ground_checks).items())
-    return Cycle(table, tuple(_ROWS[n][12] for n in ORDER), tuple(_ROWS[n][2] for n in ORDER),
+    rates = tuple(_ROWS[n][12] for n in ORDER)
+    return Cycle(table, rates, tuple(PHASE_RATES.get(n) for n in ORDER), tuple(_ROWS[n][2] for n in ORDER),
                  _FAILURES if ground_checks else _FAILURES[:4])
 
 
@@ -862,7 +908,7 @@ def build(ground_checks: bool = False) -> HybridModel:
         skeleton=skeleton,
         advance=advance,
         weight=lambda p: jnp.sum(_masses(p)) * p.g,
-        measures=Measures(_MEASURES, _measures),
+        measures=Measures(_MEASURES, _measures, tuple(FEASIBILITY)),
         modes=cycle(ground_checks),
     )
 

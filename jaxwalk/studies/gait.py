@@ -32,13 +32,15 @@ def job(args) -> Job:
 def run(job: Job, out=None) -> GaitResult:
     """**Returns:** the summary (``status``: ``converged`` or why not; at a gait its
     ``state``, ``eigenvalues``, ``spectral_radius``, ``period``, ``durations``,
-    ``step_length``) and one period's plot segments."""
+    ``step_length``, and for a model with feasibility margins its ``feasibility``
+    block, :func:`~jaxwalk.studies.records.feasibility_of`) and one period's plot
+    segments."""
     import jax.numpy as jnp
     import numpy as np
 
     from ..analysis.fixedpoint import eigenvalues, find_gait, gait_status
     from ..progress import note
-    from .records import failure_of, finite_or_none, named, segments_of
+    from .records import failure_of, feasibility_of, finite_or_none, named, segments_of
 
     cfg = job.cfg
     model, p, solver = cfg.model, cfg.params, cfg.solver
@@ -72,6 +74,9 @@ def run(job: Job, out=None) -> GaitResult:
         "stable": bool(ok and np.max(np.abs(eig)) < 1.0),
         "config": cfg.raw,
     }
+    feasibility = feasibility_of(model, gait.z, p, solver) if ok else None
+    if feasibility is not None:
+        summary["feasibility"] = feasibility
     if not ok:
         summary["hint"] = (f"Newton from [initial] found none; give a better [initial], follow a gait from "
                            f"parameters that have one (jaxwalk continue {job.config_path} --param NAME --from A --to B) "

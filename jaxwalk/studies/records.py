@@ -83,3 +83,23 @@ def why(summary: dict) -> str:
         return f"{said} in domain {f['domain']} at t = {f['time']:.3g} s"
     r = summary.get("residual")
     return f"{said}, residual {r:.3g}" if r is not None else said
+
+
+def feasibility_of(model, z, p, solver) -> dict | None:
+    """The gait's ``feasibility`` block at section state ``z`` (``None`` for a model
+    that declares no feasibility margins): ``margins`` (each exact minimum over the
+    step's samples, >= 0 where feasible), ``smooth`` (their softmins, at most the
+    margin), ``violated`` (the margins below 0, or not finite) and ``feasible``."""
+    import equinox as eqx
+
+    from ..analysis.sensitivity import quantities
+
+    names = () if model.measures is None else model.measures.feasibility
+    if not names:
+        return None
+    every = tuple(names) + tuple(f"smooth_{k}" for k in names)
+    q, extra = eqx.filter_jit(quantities)(model, z, p, solver, every)
+    margins = {k: finite_or_none(q[k]) for k in names}
+    violated = [k for k, v in margins.items() if v is None or v < 0.0]
+    return {"feasible": int(extra["status"]) == OK and not violated, "violated": violated, "margins": margins,
+            "smooth": {k: finite_or_none(q[f"smooth_{k}"]) for k in names}}

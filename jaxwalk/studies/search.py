@@ -460,12 +460,19 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
     stable = best_rho < 1.0
     names = list(cfg.model.section.coordinates)
 
+    # feasible on its feet: every feasibility margin the model declares >= 0 (a NaN is not)
+    margins = [] if cfg.model.measures is None else [qnames.index(k) for k in cfg.model.measures.feasibility]
+    feasible = np.all(qv[:, margins] >= 0.0, axis=1) if margins else None
+
     def gait_record(g):
         q = int(gait_point[g])
-        return {"params": dict(zip(sp.fields, map(float, pts[q]))), "state": dict(zip(names, map(float, states[g]))),
-                "spectral_radius": float(rho[g]), "eigenvalue_magnitudes": [float(abs(e)) for e in eigs[g]],
-                "residual": float(lanes["residual"][rows[g]]), "family": int(fam[g]),
-                "quantities": dict(zip(qnames, map(float, qv[g])))}
+        rec = {"params": dict(zip(sp.fields, map(float, pts[q]))), "state": dict(zip(names, map(float, states[g]))),
+               "spectral_radius": float(rho[g]), "eigenvalue_magnitudes": [float(abs(e)) for e in eigs[g]],
+               "residual": float(lanes["residual"][rows[g]]), "family": int(fam[g]),
+               "quantities": dict(zip(qnames, map(float, qv[g])))}
+        if feasible is not None:
+            rec["feasible"] = bool(feasible[g])
+        return rec
 
     fams = []
     for f in range(int(fam.max()) + 1 if len(fam) else 0):
@@ -498,6 +505,11 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
     }
     if sp.grid is not None:
         arrays["grid_shape"] = np.array([a[2] for a in sp.grid])
+    if feasible is not None:  # a model with feasibility margins (the biped)
+        both = feasible & (rho < 1.0)
+        summary["n_feasible_gaits"], summary["n_feasible_stable_gaits"] = int(feasible.sum()), int(both.sum())
+        summary["best_feasible"] = gait_record(int(np.flatnonzero(both)[np.argmin(rho[both])])) if both.any() else None
+        arrays["gait_feasible"] = feasible
     return summary, arrays
 
 
@@ -520,7 +532,9 @@ def plots_of(cfg: Config, sp: Spec, pts, arrays: dict, out: Path) -> list[str]:
         st = arrays["point_status"].reshape(shape)
         qn = list(arrays["quantity_names"])
         best = _best_quantities(arrays, len(pts))
-        extra = [n for n in MAP_QUANTITIES if n in qn] + [n for n in qn if n.startswith("margin_")]
+        feasibility = () if cfg.model.measures is None else cfg.model.measures.feasibility
+        extra = list(dict.fromkeys([n for n in MAP_QUANTITIES if n in qn] + [n for n in qn if n.startswith("margin_")]
+                                   + [n for n in feasibility if n in qn]))
         qmaps = {n: best[:, qn.index(n)].reshape(shape) for n in extra}
         if len(shape) == 2:
             plots.search_map(ax[0], ax[1], rho, st, OUTCOMES, labels, out / "search_map.png", title=title)

@@ -72,9 +72,10 @@ def summary_of(cfg: Config, steps: int, records: list) -> dict:
 
 def run(job: Job, out=None) -> Walk:
     """**Returns:** the summary (``steps_completed``, ``status``, per-step records with
-    ``outputs``: ``{domain: {output: [min, max]}}``) and the walk's plot segments."""
+    ``outputs``: ``{domain: {output: [min, max]}}``; for a model with feasibility
+    margins the first step's ``feasibility`` block) and the walk's plot segments."""
     from ..progress import note
-    from .records import segments_of
+    from .records import feasibility_of, segments_of
 
     cfg = job.cfg
     note(f"{cfg.model.name}: compiling the step map (cached: the next run loads it) and walking {job.steps} steps ...")
@@ -83,7 +84,12 @@ def run(job: Job, out=None) -> Walk:
     segs, offsets = segments_of(cfg.model, cfg.params, cfg.solver, infos, extremes=extremes)
     for rec, ext in zip(records, extremes):
         rec["outputs"] = ext
-    return Walk(summary_of(cfg, job.steps, records), segs, offsets)
+    summary = summary_of(cfg, job.steps, records)
+    if cfg.start is None and records and records[0]["status"] == "ok":  # the first step's, from [initial]
+        feasibility = feasibility_of(cfg.model, cfg.initial, cfg.params, cfg.solver)
+        if feasibility is not None:
+            summary["feasibility"] = feasibility
+    return Walk(summary, segs, offsets)
 
 
 def report(job: Job, w: Walk, out) -> str:
