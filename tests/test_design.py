@@ -5,6 +5,7 @@ derivatives take minutes to compile); the code path is the same.
 """
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +26,7 @@ def run(cfg, out, log=None, verify_steps=50):
 
 from conftest import TIGHT, gait
 
+ROOT = Path(__file__).parents[1]
 NAMES = ("hip_mass", "a", "slope")
 QS = ("spectral_radius", "period", "speed", "step_length", "cost_of_transport", "margin_fall")
 
@@ -178,3 +180,22 @@ def test_every_accepted_optimiser_is_an_optax_first_order_optimiser():
 
     for n in OPTIMISERS:
         assert "learning_rate" in inspect.signature(getattr(optax, n)).parameters, n
+
+
+def test_every_feasibility_margin_and_its_smooth_minimum_is_an_optimize_term_of_the_biped():
+    """The biped's feasibility margins (and their softmins) are gait quantities the
+    [optimize] table accepts, as a penalty term and as a hard requirement; a
+    margin the model does not have is refused."""
+    from jaxwalk.config import ConfigError, read
+    from jaxwalk.models import knees_feet as kf
+
+    raw = read(ROOT / "configs" / "paper.toml")
+    for k in kf.FEASIBILITY:
+        raw["optimize"] = {"tune": {"k": [1.0, 5.0]},
+                           "objective": [{"quantity": f"smooth_{k}", "kind": "above", "target": 0.0, "weight": 1.0}],
+                           "require": {k: [0.0, 1e9]}}
+        prob = problem(from_dict(raw))
+        assert [t.quantity for t in prob.terms] == [f"smooth_{k}"]
+    raw["optimize"]["objective"][0]["quantity"] = "smooth_speed"
+    with pytest.raises(ConfigError, match="optimize.objective"):
+        problem(from_dict(raw))

@@ -456,8 +456,8 @@ def test_feasibility_margins_are_the_ground_reactions_at_the_sampled_states(pape
     from jaxwalk.studies.records import feasibility_of
 
     _, info = first_step
-    block = feasibility_of(kf.MODEL, kf.MODEL.section.project(paper_flow.x, P), P, SOLVER)
-    n = 41  # samples per domain, as the gait quantities take them
+    n = 40  # samples per domain (as _samples: its integrators compiled once)
+    block = feasibility_of(kf.MODEL, kf.MODEL.section.project(paper_flow.x, P), P, SOLVER, n)
     got = {dom: [np.asarray(v) for v in _balance(dom)(*_samples(info, dom, P, n), P)] for dom in kf.ORDER}
     normal = np.concatenate([got[d][0] for d in kf.ORDER] + [got["ts"][4]])
     ratio = np.concatenate([got[d][1] for d in kf.ORDER] + [got["ts"][5]])

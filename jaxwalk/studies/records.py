@@ -85,11 +85,12 @@ def why(summary: dict) -> str:
     return f"{said}, residual {r:.3g}" if r is not None else said
 
 
-def feasibility_of(model, z, p, solver) -> dict | None:
+def feasibility_of(model, z, p, solver, n: int = 41) -> dict | None:
     """The gait's ``feasibility`` block at section state ``z`` (``None`` for a model
     that declares no feasibility margins): ``margins`` (each exact minimum over the
-    step's samples, >= 0 where feasible), ``smooth`` (their softmins, at most the
-    margin), ``violated`` (the margins below 0, or not finite) and ``feasible``."""
+    step's ``n`` samples per domain, >= 0 where feasible), ``smooth`` (their
+    softmins, at most the margin), ``violated`` (the margins below 0, or not
+    finite) and ``feasible``."""
     import equinox as eqx
 
     from ..analysis.sensitivity import quantities
@@ -98,7 +99,7 @@ def feasibility_of(model, z, p, solver) -> dict | None:
     if not names:
         return None
     every = tuple(names) + tuple(f"smooth_{k}" for k in names)
-    q, extra = eqx.filter_jit(quantities)(model, z, p, solver, every)
+    q, extra = eqx.filter_jit(quantities)(model, z, p, solver, every, n)
     margins = {k: finite_or_none(q[k]) for k in names}
     violated = [k for k, v in margins.items() if v is None or v < 0.0]
     return {"feasible": int(extra["status"]) == OK and not violated, "violated": violated, "margins": margins,
