@@ -96,21 +96,30 @@ class PartialControlledSymmetries(AbstractLaw):
 
 class SpringDamper(AbstractLaw):
     """Eq. 13 on the joints ``joints_at`` (indices into the domain's inputs):
-    ``u_j = -k (Theta_j - Theta_0) - c Thetadot_j``. ``joints(q, p) -> (m,)`` must
+    ``u_j = -k (Theta_j - Theta_0j) - c Thetadot_j``. ``joints(q, p) -> (m,)`` must
     be the domain's relative joint angles (the same function that defines ``B``),
-    so ``Thetadot = B^T qd``."""
+    so ``Thetadot = B^T qd``. The rest angle ``Theta_0j`` is ``p.<theta0>``, plus
+    ``p.<offsets[i]>`` for the ``i``-th joint where ``offsets`` names one (``()``:
+    the paper's, one rest angle for every joint)."""
 
     joints: Callable
     joints_at: tuple[int, ...] = eqx.field(static=True)
     k: str = eqx.field(static=True, default="k")
     c: str = eqx.field(static=True, default="c")
     theta0: str = eqx.field(static=True, default="theta0")
+    offsets: tuple[str | None, ...] = eqx.field(static=True, default=())
+
+    def rest(self, p):
+        """The rest angles ``Theta_0``, ``(len(joints_at),)``."""
+        names = self.offsets + (None,) * (len(self.joints_at) - len(self.offsets))
+        base = _gain(p, self.theta0)
+        return jnp.stack([base if n is None else base + _gain(p, n) for n in names])
 
     def __call__(self, t, dyn, entry, p):
         j = jnp.array(self.joints_at)
         theta = self.joints(dyn.q, p)[j]
         thetad = (dyn.B.T @ dyn.qd)[j]
-        torque = -_gain(p, self.k) * (theta - _gain(p, self.theta0)) - _gain(p, self.c) * thetad
+        torque = -_gain(p, self.k) * (theta - self.rest(p)) - _gain(p, self.c) * thetad
         return jnp.zeros(dyn.B.shape[1]).at[j].set(torque)
 
 

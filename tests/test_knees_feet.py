@@ -485,6 +485,34 @@ def test_feasibility_margins_are_the_ground_reactions_at_the_sampled_states(pape
     assert block["margins"]["min_normal"] > 0
 
 
+def test_a_stance_rest_angle_of_its_own_moves_the_stance_ankle_torque_alone(first_step):
+    """dtheta0_stance shifts the stance ankle's spring by k dtheta0 in every domain
+    and leaves the swing ankle's (and every other input) as it was; the flow sees
+    it, on the mode table as on the domains, except in hs, where lambda-zeroing
+    sets the stance-ankle torque."""
+    _, info = first_step
+    d = 0.1
+    shifted = replace(P, dtheta0_stance=d)
+    for dom in kf.ORDER:
+        i = INDEX[dom]
+        x = info.x_entry[i]
+        sd = kf.CONTROLS[dom].laws[0]
+        dyn = kf.MECHANICS[dom].at(*split(x), P)
+        du = np.asarray(sd(0.0, dyn, None, shifted) - sd(0.0, dyn, None, P))
+        assert du[0] == pytest.approx(float(P.k) * d, rel=1e-12) and np.all(du[1:] == 0.0), dom
+        modes = kf.MODEL.modes
+        xp = modes.pad(x, i)
+        f0 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, P), P)
+        f1 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, shifted), shifted)
+        g0 = kf.DOMAINS[dom].vector_field(0.0, x, kf.DOMAINS[dom].entry(0.0, x, P), P)
+        g1 = kf.DOMAINS[dom].vector_field(0.0, x, kf.DOMAINS[dom].entry(0.0, x, shifted), shifted)
+        if dom == "hs":  # lambda-zeroing sets hs's stance-ankle torque (the virtual heel's) whatever the spring's
+            assert float(jnp.max(jnp.abs(f1 - f0))) < 1e-9
+        else:
+            assert float(jnp.max(jnp.abs(f1 - f0))) > 1e-3  # the flow sees it
+        np.testing.assert_allclose(modes.unpad(f1 - f0, i), g1 - g0, atol=1e-9)
+
+
 # ------------------------------------------------------------------ (f) the paper's start
 
 

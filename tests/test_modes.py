@@ -36,7 +36,8 @@ def _close(new, old):
 def test_mode_table_equals_the_domains_pointwise(ground_checks):
     model = kf.build(ground_checks=ground_checks)
     # both lambda laws at once: the ramp in time and the phase (hip position) law
-    modes, p = model.modes, kf.Params(gamma=0.07, b_hl=300.0, b_hs=50.0, b_ts=-200.0, b_tl=90.0)
+    # (and a stance-ankle rest angle of its own)
+    modes, p = model.modes, kf.Params(gamma=0.07, b_hl=300.0, b_hs=50.0, b_ts=-200.0, b_tl=90.0, dtheta0_stance=-0.2)
     key = jax.random.PRNGKey(0)
     for d, name in enumerate(kf.ORDER):
         dom = model.domains[d]

@@ -50,6 +50,10 @@ b_X (s - s0)``, ``s`` the hip's forward position over the domain's stance root a
 multiplier guards of hl and tl fire when the hip has moved ``lambda_0 / b_X``).
 A config chooses per domain by the two rates.
 
+The spring-dampers act at both ankles with one rest angle ``theta0`` (the paper's);
+``dtheta0_stance`` (default 0) shifts the stance ankle's alone, a design variable
+for the stance-ankle torque that the foot must hold.
+
 Ground reactions (diagnostic outputs, and failures): the total ground force on
 the robot is ``sum m_i (a_i + g y)`` and its moment about the origin
 ``sum r_i x m_i (a_i + g y)`` (point masses, no link inertia); subtracting the
@@ -113,11 +117,13 @@ class Params(eqx.Module):
     k: float = param(2.0, "ankle spring constant [N m/rad]", lo=0.0, hi=1e4, open_lo=False)
     c: float = param(0.01, "ankle damping [N m s/rad]", lo=0.0, hi=1e3, open_lo=False)
     theta0: float = param(HALF_PI, "ankle spring rest angle, calf - foot [rad]", lo=0.0, hi=jnp.pi)
+    dtheta0_stance: float = param(0.0, "the stance ankle's rest angle less theta0 (0: the paper's, one rest "
+                                  "angle for both ankles) [rad]", lo=-1.0, hi=1.0, open_lo=False)
     a_hl: float = param(200.0, "lambda-zeroing rate in hl [N/s]", lo=-1e6, hi=1e6, open_lo=False)
     a_hs: float = param(60.0, "lambda-zeroing rate in hs (virtual heel multiplier) [N/s]", lo=-1e6, hi=1e6, open_lo=False)
     a_ts: float = param(-150.0, "lambda-zeroing rate in ts (negative: pushes harder) [N/s]", lo=-1e6, hi=1e6, open_lo=False)
     a_tl: float = param(65.0, "lambda-zeroing rate in tl [N/s]", lo=-1e6, hi=1e6, open_lo=False)
-    # the time-independent lambda law (see LAMBDA LAW below): 0 is the paper's law
+    # the time-independent lambda law (the module docstring): 0 is the paper's ramp in time
     b_hl: float = param(0.0, "lambda law phase rate in hl, per metre the hip moves forward [N/m]", lo=-1e6, hi=1e6, open_lo=False)
     b_hs: float = param(0.0, "lambda law phase rate in hs [N/m]", lo=-1e6, hi=1e6, open_lo=False)
     b_ts: float = param(0.0, "lambda law phase rate in ts [N/m]", lo=-1e6, hi=1e6, open_lo=False)
@@ -293,29 +299,31 @@ def _lz(name, **kw):
     return LambdaZeroing(rate=f"a_{name}", phase=_point(name, "hip", 0), phase_rate=PHASE_RATES[name], **kw)
 
 
+STANCE_REST = ("dtheta0_stance",)  # the spring-dampers act at (stance ankle, swing ankle)
+
 CONTROLS = {
     "kl": Control(
         (
-            SpringDamper(joints("kl"), (0, 3)),
+            SpringDamper(joints("kl"), (0, 3), offsets=STANCE_REST),
             ControlledSymmetries(LAGRANGIANS["kl"]),
             ScuffingPrevention(_point("kl", "ns_toe", 1), joint=3, sign=SCUFF_SIGN),
         )
     ),
     "hl": Control(
         (
-            SpringDamper(joints("hl"), (0, 2)),
+            SpringDamper(joints("hl"), (0, 2), offsets=STANCE_REST),
             PartialControlledSymmetries(LAGRANGIANS["hl"], coordinates=(1, 2, 3), inputs=(0, 1, 2)),
         ),
         _lz("hl", joint=0, component=0),
     ),
     "hs": Control(
-        (SpringDamper(joints("hs"), (0, 2)),),
+        (SpringDamper(joints("hs"), (0, 2), offsets=STANCE_REST),),
         _lz("hs", joint=0, component=0, constraint=heel_height_hl, from_zero=True),
     ),
-    "ts": Control((SpringDamper(joints("ts"), (0, 3)),), _lz("ts", joint=3, component=1)),
+    "ts": Control((SpringDamper(joints("ts"), (0, 3), offsets=STANCE_REST),), _lz("ts", joint=3, component=1)),
     "tl": Control(
         (
-            SpringDamper(joints("tl"), (0, 3)),
+            SpringDamper(joints("tl"), (0, 3), offsets=STANCE_REST),
             PartialControlledSymmetries(LAGRANGIANS["tl"], coordinates=(0, 1, 2), inputs=(0, 1, 2)),
         ),
         _lz("tl", joint=3, component=1),
@@ -782,7 +790,8 @@ class Cycle(Modes):
         # the base laws, summed in the order of CONTROLS: spring-damper at both
         # ankles, (partial) controlled symmetries (B's block is constant: its
         # inverse is in the table), scuffing prevention
-        sd = -p.k * (_rel(_angles_of(r["angles"], q)) - p.theta0) - p.c * (B.T @ qd)
+        rest = p.theta0 + jnp.stack([p.dtheta0_stance, 0.0, 0.0, 0.0])
+        sd = -p.k * (_rel(_angles_of(r["angles"], q)) - rest) - p.c * (B.T @ qd)
         u = jnp.stack([sd[0], jnp.zeros(()), jnp.zeros(()), sd[3]])
         Js = jax.jacfwd(points)(q + p.gamma * r["cs_shift"])[:14]
         N_shifted = point_mass_terms(Js, jnp.zeros(14), _masses(p), p.g)[2]
