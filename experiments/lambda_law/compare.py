@@ -41,7 +41,8 @@ LZ = ("hl", "hs", "ts", "tl")
 
 
 def hip_x(dom, x, p):
-    return float(kf.frame(dom, split(jnp.asarray(x))[0], p)["hip"][0])
+    """The lambda law's phase (the model's own: the hip's forward position) at ``x``."""
+    return float(kf.CONTROLS[dom].correction.phase(split(jnp.asarray(x))[0], p))
 
 
 def matched_rates(info, p) -> dict:
