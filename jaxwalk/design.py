@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import optax
 
 from .analysis.fixedpoint import linearise
-from .analysis.sensitivity import known_quantities, fixed_point, quantities
+from .analysis.lyapunov import invariant_radius
+from .analysis.sensitivity import SECOND_ORDER, basin_ingredients, failures, known_quantities, fixed_point, quantities
 from .params import replace
 from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
 from .simulate import step
@@ -83,18 +84,22 @@ def _at(p0, names, lo, hi, u):
 
 
 @eqx.filter_jit
-def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, spectral=True) -> Evaluation:
+def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, second=("spectral_radius",),
+        basin=None) -> Evaluation:
     """Newton from ``z0`` at the tuned parameters ``names = lo + u (hi - lo)``, then
-    every gait quantity and its derivative in ``u`` (``spectral=False``: all but the
-    spectral radius, whose derivative is second order). The compiled program
-    depends on the model, the tuned names, the solver and ``samples`` only:
-    objectives, targets, weights, bounds and start values are data."""
-    every = tuple(k for k in known_quantities(model) if spectral or k != "spectral_radius")
+    the gait quantities and their derivatives in ``u``: every first-order one and
+    the ``second``-order ones named (``SECOND_ORDER``: quantities of ``dP/dz``,
+    whose derivative is second order). ``basin = (scale (s,), use (k,))``:
+    ``basin_radius``'s units and margins (:func:`basin_of`).
+    The compiled program depends on the model, the tuned names, the solver,
+    ``samples`` and ``second`` only: objectives, targets, weights, bounds and start
+    values are data."""
+    every = tuple(k for k in known_quantities(model) if k not in SECOND_ORDER) + tuple(second)
 
     def f(u_):
         p = _at(p0, names, lo, hi, u_)
         z, _ = fixed_point(model, z0, p, solver, tol)
-        q, extra = quantities(model, z, p, solver, every, samples)
+        q, extra = quantities(model, z, p, solver, every, samples, basin)
         q = {**q, **{k: getattr(p, k) for k in names}}
         return (q, z), (q, z, extra)
 
@@ -108,34 +113,68 @@ def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, spectral=T
     return Evaluation(q, dq, z, dz, residual, info.status, extra.get("eigenvalues"))
 
 
-def _central_spectral(model, prob, p0, u, ev, solver, h=1e-4):
-    """The spectral radius and its derivative in ``u`` by central differences of the
-    forward-mode Jacobian along the IFT tangent: ``rho(J(z* +- h dz*/du_j, u +- h
-    e_j))``. The path ``z* + h dz*`` is off the fixed points by ``O(h^2)``, the
-    same for ``+h`` and ``-h``, so the difference is still ``O(h^2)`` accurate."""
-    rho = lambda z, u_: jnp.max(jnp.abs(jnp.linalg.eigvals(linearise(model, z, params_at(prob, p0, u_), solver)[0])))
-    J = linearise(model, ev.z, params_at(prob, p0, u), solver)[0]
-    eig = jnp.linalg.eigvals(J)
-    d = []
+_ingredients = eqx.filter_jit(basin_ingredients)
+
+
+def _central(model, prob, p0, u, ev, solver, second, basin, h=1e-4):
+    """``(eigenvalues, {q: value}, {q: (n,) d q / d u})`` for the ``second``-order
+    quantities by central differences of first-order programs along the IFT
+    tangent: ``q(z* +- h dz*/du_j, u +- h e_j)``. The path ``z* + h dz*`` is off the
+    fixed points by ``O(h^2)``, the same for ``+h`` and ``-h``, so the difference is
+    still ``O(h^2)`` accurate."""
+    def at(z, u_):
+        p = params_at(prob, p0, u_)
+        if "basin_radius" in second:
+            J, m, G, owner = _ingredients(model, z, p, solver, prob.samples)
+        else:
+            J = linearise(model, z, p, solver)[0]
+        eig = jnp.linalg.eigvals(J)
+        q = {"spectral_radius": jnp.max(jnp.abs(eig))}
+        if "basin_radius" in second:
+            q["basin_radius"] = invariant_radius(J, m, G, basin[0], basin[1][owner])
+        return q, eig
+
+    q, eig = at(ev.z, u)
+    d = {k: [] for k in second}
     for j in range(u.shape[0]):
         e = jnp.zeros_like(u).at[j].set(h)
-        d.append((rho(ev.z + ev.dz @ e, u + e) - rho(ev.z - ev.dz @ e, u - e)) / (2 * h))
-    return eig, jnp.max(jnp.abs(eig)), jnp.stack(d)
+        qp, qm = at(ev.z + ev.dz @ e, u + e)[0], at(ev.z - ev.dz @ e, u - e)[0]
+        for k in second:
+            d[k].append((qp[k] - qm[k]) / (2 * h))
+    return eig, {k: q[k] for k in second}, {k: jnp.stack(v) for k, v in d.items()}
+
+
+def basin_of(model, prob: Problem) -> tuple:
+    """``(scale (s,), use (k,) bool)``: ``optimize.basin_scale`` (default ones) and
+    which failure margins ``optimize.basin_margins`` counts (default all)."""
+    names = failures(model)
+    scale = jnp.array(prob.basin_scale) if prob.basin_scale else jnp.ones(len(model.section.coordinates))
+    return scale, jnp.array([k in (prob.basin_margins or names) for k in names])
+
+
+def second_order(prob: Problem) -> tuple[str, ...]:
+    """The second-order quantities an evaluation computes: the spectral radius
+    (always: the eigenvalues are reported) and ``basin_radius`` where the problem
+    uses it (a term, a bound or a stopping rule)."""
+    used = {t.quantity for t in prob.terms} | {k for k, _, _ in prob.require + prob.until}
+    return tuple(k for k in SECOND_ORDER if k == "spectral_radius" or k in used)
 
 
 def evaluate(model, prob: Problem, p0, u, z0, solver, tol) -> Evaluation:
     """:func:`jet`, then the objective, its terms and its gradient (chain rule
     through the quantities: the objective is outside the compiled program). With
-    ``spectral_derivative = "central"`` the spectral radius's derivative comes from
-    :func:`_central_spectral` (first-order programs only)."""
+    ``spectral_derivative = "central"`` the derivatives of the second-order
+    quantities (:func:`second_order`) come from :func:`_central` (first-order
+    programs only)."""
     exact = prob.spectral_derivative == "exact"
+    second = second_order(prob)
+    basin = basin_of(model, prob)
     ev = jet(model, prob.names, p0, jnp.array(prob.lo), jnp.array(prob.hi), u, z0, solver, tol,
-             prob.samples, exact)
+             prob.samples, second if exact else (), basin)
     if not exact:
-        eig, rho, drho = _central_spectral(model, prob, p0, u, ev, solver)
+        eig, q2, d2 = _central(model, prob, p0, u, ev, solver, second, basin)
         ev = eqx.tree_at(lambda e: (e.quantities, e.jacobian, e.eigenvalues), ev,
-                         ({**ev.quantities, "spectral_radius": rho},
-                          {**ev.jacobian, "spectral_radius": drho}, eig), is_leaf=lambda x: x is None)
+                         ({**ev.quantities, **q2}, {**ev.jacobian, **d2}, eig), is_leaf=lambda x: x is None)
     q = {k: ev.quantities[k] for k in {t.quantity for t in prob.terms}}
     (val, terms), dval = jax.value_and_grad(lambda q_: objective(prob, q_), has_aux=True)(q)
     grad = sum(dval[k] * ev.jacobian[k] for k in q)

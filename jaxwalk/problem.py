@@ -48,6 +48,8 @@ class Problem:
     samples: int  # points per domain for sampled quantities
     spectral_derivative: str = "exact"  # or "central" (see evaluate)
     until: tuple[tuple[str, float, float], ...] = ()  # stop once an accepted gait meets these
+    basin_scale: tuple[float, ...] = ()  # (s,) basin_radius's perturbation units (empty: ones)
+    basin_margins: tuple[str, ...] = ()  # the failure margins basin_radius counts (empty: all)
 
 
 def _float(where, v, lo=None, hi=None) -> float:
@@ -60,7 +62,8 @@ def problem(cfg) -> Problem:
     if not isinstance(raw, dict):
         raise ConfigError("optimize: the config has no [optimize] table")
     keys_of("optimize", raw, ("tune", "objective", "require", "optimizer", "learning_rate", "schedule",
-                              "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until"))
+                              "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until", "basin_scale",
+                              "basin_margins"))
     sp = cfg.schema["params"]
     known = {**quantity_docs(cfg), **{k: "the parameter itself" for k in raw.get("tune", {}) or {}}}
     tune = raw.get("tune")
@@ -120,7 +123,24 @@ def problem(cfg) -> Problem:
         _int("iterations", 50, 0, 100_000), _int("max_halvings", 5, 0, 30),
         _float("optimize.accept_tol", raw.get("accept_tol", 1e-9), 0.0, 1.0), _int("samples", 41, 3, 10_000),
         choice("optimize.spectral_derivative", raw.get("spectral_derivative", "exact"), ("exact", "central")),
-        _bounds("until"),
+        _bounds("until"), _scale(raw.get("basin_scale", {}), cfg.schema["section"]),
+        _margins(raw.get("basin_margins", []), [k[len("margin_"):] for k in known if k.startswith("margin_")]),
     )
+
+
+def _margins(v, names) -> tuple[str, ...]:
+    """``optimize.basin_margins = ["hyperextension", ...]``: failure names (default: all)."""
+    if not isinstance(v, list) or any(k not in names for k in v):
+        raise ConfigError(f"optimize.basin_margins: expected a list of the model's failures ({', '.join(names)}), got {v!r}")
+    return tuple(v)
+
+
+def _scale(t, names) -> tuple[float, ...]:
+    """``optimize.basin_scale = {coordinate = unit}`` (default 1 each), as
+    ``basin.survival.scale``: ``basin_radius`` counts perturbations in these units."""
+    if not isinstance(t, dict):
+        raise ConfigError(f"optimize.basin_scale: expected a table {{section coordinate = unit}}, got {t!r}")
+    keys_of("optimize.basin_scale", t, names)
+    return tuple(float(number(f"optimize.basin_scale.{n}", t.get(n, 1.0), lo=0.0)) for n in names) if t else ()
 
 

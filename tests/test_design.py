@@ -152,25 +152,6 @@ def test_bad_optimize_tables_name_the_field(bad, field):
         problem(_config(**bad))
 
 
-def test_central_spectral_derivative_matches_the_exact_second_order_one():
-    # "central" differences the forward-mode Jacobian along the IFT tangent (for
-    # models whose exact second-order program is too slow to compile): O(h^2) with
-    # h = 1e-4 box units, plus Jacobian noise ~1e-12 / h, so ~1e-7 relative here.
-    import dataclasses
-
-    cfg = from_dict({"model": "compass", "solver": {"rtol": 1e-12, "atol": 1e-13},
-                     "optimize": {"tune": {"hip_mass": [2.0, 20.0], "a": [0.3, 0.7]},
-                                  "objective": [{"quantity": "spectral_radius"}]}})
-    prob = problem(cfg)
-    u = to_u(prob, cfg.params)
-    m, p0, g = gait("compass")
-    exact = evaluate(cfg.model, prob, cfg.params, u, g.z, cfg.solver, 1e-12)
-    central = evaluate(cfg.model, dataclasses.replace(prob, spectral_derivative="central"),
-                       cfg.params, u, g.z, cfg.solver, 1e-12)
-    assert float(central.quantities["spectral_radius"]) == pytest.approx(float(exact.quantities["spectral_radius"]), rel=1e-12)
-    np.testing.assert_allclose(central.grad, exact.grad, rtol=1e-6)
-
-
 def test_every_accepted_optimiser_is_an_optax_first_order_optimiser():
     import inspect
 

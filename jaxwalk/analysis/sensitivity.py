@@ -14,15 +14,18 @@ each domain ``d``, ``margin_<failure>`` (the least value of each failure functio
 over the step: how far the gait is from falling, scuffing ...), ``cost_of_transport`` (``int sum_j |u_j w_j| dt / (m g L)``
 over the step, trapezoidal on ``samples`` points per domain; ``w = B^T qd`` the
 joint rates) and whatever the model's ``measures`` adds (the biped: human timing
-error and ground-reaction margins).
+error and ground-reaction margins). ``basin_radius`` (:mod:`jaxwalk.analysis.lyapunov`)
+from ``dP/dz``, the failure margins and their derivatives in the state.
 """
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
+from .lyapunov import invariant_radius
 from ..simulate import Solver, sample_domain, sample_mode, step
 from ..status import OK
 
@@ -32,7 +35,12 @@ GENERIC = {
     "step_length": "distance between successive stance contacts [m]",
     "speed": "step_length / period [m/s]",
     "cost_of_transport": "int sum_j |u_j w_j| dt / (m g step_length) over one step",
+    "basin_radius": "radius (in the optimize.basin_scale units of jaxwalk basin's survival radii) of the "
+                    "largest perturbation ball that a Lyapunov function of the linearised step map proves "
+                    "safe from every failure margin (jaxwalk.analysis.lyapunov; 0 if unstable)",
 }
+# quantities of dP/dz: their derivative in the parameters is second order
+SECOND_ORDER = ("spectral_radius", "basin_radius")
 
 
 def known_quantities(model: HybridModel) -> dict[str, str]:
@@ -41,13 +49,53 @@ def known_quantities(model: HybridModel) -> dict[str, str]:
     for d in model.domain_names:
         out[f"duration_{d}"] = f"time in domain {d} [s]"
         out[f"share_{d}"] = f"fraction of the step in domain {d}"
-    for name in dict.fromkeys(n for d in model.domains for n, _ in d.failures):
+    for name in failures(model):
         out[f"margin_{name}"] = f"least value of the failure function {name!r} inside the step's domains (> 0: away from it)"
     if model.measures is not None:
         out.update(dict(model.measures.docs))
     if model.weight is None:
         out.pop("cost_of_transport")
     return out
+
+
+def failures(model: HybridModel) -> tuple[str, ...]:
+    """The names of the model's failure functions, each once, in domain order."""
+    return tuple(dict.fromkeys(n for d in model.domains for n, _ in d.failures))
+
+
+def _sampled(S: dict, k: str):
+    """Every sample of ``k`` over the step but each domain's entry one (a failure
+    may start at 0 by design there, armed by a ramp); the exit counts (a knee that
+    comes back to straight just before a guard is the margin that matters)."""
+    return jnp.concatenate([o[k][1:] for _, o in S.values() if k in o])
+
+
+def _least(S: dict, k: str):
+    """The least sampled ``k`` over the step (:func:`_sampled`)."""
+    return jnp.min(_sampled(S, k))
+
+
+def basin_ingredients(model: HybridModel, z: Array, p, solver: Solver, n: int = 41):
+    """``(dP/dz (s, s), m (K,), dm/dz (K, s), owner (K,))`` at ``z``: ``m`` every
+    sample of every failure function along the step from ``z`` (:func:`_sampled`),
+    ``owner`` the index of its failure in :func:`failures` (a numpy array): one
+    forward-mode program. Each sample is its own margin, not only the least one: a
+    sample that is not the least at ``z`` but falls fast with the state (a second
+    dip of the knee angle) is what fails first under a perturbation."""
+    solver = solver.replace(adjoint="forward")
+    names = failures(model)
+    counts = []
+
+    def f(z_):
+        z1, info = step(model, z_, p, solver)
+        S = samples(model, info, p, solver, n)
+        ms = [_sampled(S, f"margin_{k}") for k in names]
+        counts[:] = [x.shape[0] for x in ms]
+        r = (z1, jnp.concatenate(ms))
+        return r, r[1]
+
+    (J, G), m = jax.jacfwd(f, has_aux=True)(z)
+    return J, m, G, np.repeat(np.arange(len(names)), counts)
 
 
 def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
@@ -131,11 +179,13 @@ def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
 
 
 def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str, ...],
-               n: int = 41) -> tuple[dict[str, Array], dict]:
+               n: int = 41, basin: tuple | None = None) -> tuple[dict[str, Array], dict]:
     """``({name: scalar}, extra)`` at the section state ``z`` (a fixed point, for
     gait quantities). Only what ``names`` needs is computed. ``extra`` holds the
     step's ``status`` and, if the spectral radius was asked for, ``eigenvalues``
-    (complex, unsorted)."""
+    (complex, unsorted). ``basin = (scale (s,), use (k,) bool)`` (default ones and
+    every failure): ``basin_radius``'s perturbation units and the margins it counts
+    (:func:`failures` order)."""
     solver = solver.replace(adjoint="forward")
     known = known_quantities(model)
     for k in names:
@@ -148,8 +198,13 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
     for d, dur in zip(model.domain_names, info.durations):
         q[f"duration_{d}"], q[f"share_{d}"] = dur, dur / period
     extra = {"status": info.status}
+    if "basin_radius" in names:
+        J, m, G, owner = basin_ingredients(model, z, p, solver, n)
+        scale, use = (jnp.ones(z.shape[0]), jnp.ones(len(failures(model)), bool)) if basin is None else basin
+        q["basin_radius"] = invariant_radius(J, m, G, scale, jnp.asarray(use)[owner])
     if "spectral_radius" in names:
-        J = jax.jacfwd(lambda z_: step(model, z_, p, solver)[0])(z)
+        if "basin_radius" not in names:
+            J = jax.jacfwd(lambda z_: step(model, z_, p, solver)[0])(z)
         ev = jnp.linalg.eigvals(J)
         q["spectral_radius"] = jnp.max(jnp.abs(ev))
         extra["eigenvalues"] = ev
@@ -161,10 +216,8 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
                        for ts, o in S.values())
             q["cost_of_transport"] = work / (model.weight(p) * length)
         for k in names:
-            if k.startswith("margin_"):  # all but each domain's entry sample: a failure may
-                # start at 0 by design there (armed by a ramp); the exit counts (a knee that
-                # comes back to straight just before a guard is the margin that matters)
-                q[k] = jnp.min(jnp.concatenate([o[k][1:] for _, o in S.values() if k in o]))
+            if k.startswith("margin_"):
+                q[k] = _least(S, k)
         if model.measures is not None and any(k in dict(model.measures.docs) for k in names):
             q.update(model.measures(S, info, p))
     return {k: q[k] for k in names}, extra

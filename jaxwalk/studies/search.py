@@ -434,7 +434,7 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
               ) -> tuple[dict, dict]:
     """``(summary.json content, search.npz arrays)``."""
     from ..analysis.fixedpoint import eigenvalues
-    from ..analysis.sensitivity import known_quantities
+    from ..analysis.sensitivity import SECOND_ORDER, known_quantities
 
     P = len(pts)
     found = gaits_of(lanes, P, sp.distinct_tol)
@@ -444,7 +444,7 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
     eigs = np.array([eigenvalues(lanes["jacobian"][i]) for i in rows], complex).reshape(len(rows), states.shape[1])
     rho = np.max(np.abs(eigs), axis=1) if len(rows) else np.zeros(0)
     fam = families(gait_point, states, nbrs, sp.family_tol)
-    qnames = tuple(n for n in known_quantities(cfg.model) if n != "spectral_radius")
+    qnames = tuple(n for n in known_quantities(cfg.model) if n not in SECOND_ORDER)
     qv = _quantities(cfg, sp, pts, lanes, rows, qnames, store)
     # a point's status: converged if it has a gait, else its lanes' most common outcome
     status = np.empty(P, int)
