@@ -21,8 +21,7 @@ import jax.numpy as jnp
 import optax
 
 from .analysis.fixedpoint import linearise
-from .analysis.lyapunov import invariant_radius
-from .analysis.sensitivity import SECOND_ORDER, basin_ingredients, failures, known_quantities, fixed_point, quantities
+from .analysis.sensitivity import SECOND_ORDER, basin_ingredients, basin_radius, failures, known_quantities, fixed_point, quantities
 from .params import replace
 from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
 from .simulate import step
@@ -131,7 +130,7 @@ def _central(model, prob, p0, u, ev, solver, second, basin, h=1e-4):
         eig = jnp.linalg.eigvals(J)
         q = {"spectral_radius": jnp.max(jnp.abs(eig))}
         if "basin_radius" in second:
-            q["basin_radius"] = invariant_radius(J, m, G, basin[0], basin[1][owner])
+            q["basin_radius"] = basin_radius(J, m, G, owner, basin)
         return q, eig
 
     q, eig = at(ev.z, u)

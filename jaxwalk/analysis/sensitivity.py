@@ -84,18 +84,23 @@ def basin_ingredients(model: HybridModel, z: Array, p, solver: Solver, n: int = 
     dip of the knee angle) is what fails first under a perturbation."""
     solver = solver.replace(adjoint="forward")
     names = failures(model)
-    counts = []
 
     def f(z_):
         z1, info = step(model, z_, p, solver)
         S = samples(model, info, p, solver, n)
         ms = [_sampled(S, f"margin_{k}") for k in names]
-        counts[:] = [x.shape[0] for x in ms]
-        r = (z1, jnp.concatenate(ms))
-        return r, r[1]
+        return (z1, ms), ms
 
-    (J, G), m = jax.jacfwd(f, has_aux=True)(z)
-    return J, m, G, np.repeat(np.arange(len(names)), counts)
+    (J, Gs), ms = jax.jacfwd(f, has_aux=True)(z)
+    owner = np.repeat(np.arange(len(names)), [x.shape[0] for x in ms])
+    return J, jnp.concatenate(ms), jnp.concatenate(Gs), owner
+
+
+def basin_radius(J: Array, m: Array, G: Array, owner, basin: tuple | None = None) -> Array:
+    """``basin_radius`` from :func:`basin_ingredients`' output and ``basin = (scale (s,),
+    use (k,) bool)`` (default ones and every failure)."""
+    scale, use = (jnp.ones(J.shape[0]), jnp.ones(int(np.max(owner)) + 1, bool)) if basin is None else basin
+    return invariant_radius(J, m, G, scale, jnp.asarray(use)[owner])
 
 
 def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
@@ -200,8 +205,7 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
     extra = {"status": info.status}
     if "basin_radius" in names:
         J, m, G, owner = basin_ingredients(model, z, p, solver, n)
-        scale, use = (jnp.ones(z.shape[0]), jnp.ones(len(failures(model)), bool)) if basin is None else basin
-        q["basin_radius"] = invariant_radius(J, m, G, scale, jnp.asarray(use)[owner])
+        q["basin_radius"] = basin_radius(J, m, G, owner, basin)
     if "spectral_radius" in names:
         if "basin_radius" not in names:
             J = jax.jacfwd(lambda z_: step(model, z_, p, solver)[0])(z)
