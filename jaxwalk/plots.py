@@ -277,6 +277,69 @@ def multipliers(model, samples, path):
     plt.close(fig)
 
 
+def ground(model, samples, path, title="ground reactions along one step"):
+    """The stance foot's ground reaction along a step: normal forces (the whole foot,
+    its pinned point, the held swing toe), friction ratios against the friction
+    coefficient, and the centre of pressure against the sole (m ahead of the heel)
+    where the sole is flat; each domain's least value is written beside it.
+    ``samples``: :func:`jaxwalk.simulate.trajectory` of the step (outputs
+    ``stance_normal``, ``stance_friction``, ``stance_cop``, ``foot_flat``,
+    ``sole_length``, ``friction_limit``, and where a domain has them ``point_normal``,
+    ``swing_toe_normal``, ``swing_toe_friction``)."""
+    first = samples[0][3]
+    foot, mu = float(np.ravel(first["sole_length"])[0]), float(np.ravel(first["friction_limit"])[0])
+    fig, (axd, axn, axf, axc) = plt.subplots(4, 1, figsize=(9, 9), sharex=True,
+                                             gridspec_kw={"height_ratios": [1, 3, 2, 3]})
+    said = set()
+
+    def once(label):  # a legend entry the first time only
+        if label in said:
+            return None
+        said.add(label)
+        return label
+
+    for i, ts, _, out in samples:
+        name, c = model.domains[i].name, f"C{i % 10}"
+        ts = np.asarray(ts)
+        o = {k: np.asarray(v) for k, v in out.items()}
+        mid = (ts[0] + ts[-1]) / 2
+        axd.axvspan(ts[0], ts[-1], color=c, alpha=0.5)
+        axd.text(mid, 0.5, name, ha="center", va="center", fontsize=8)
+        axn.plot(ts, o["stance_normal"], color=c, lw=2, label=once("stance foot"))
+        if "point_normal" in o and not np.allclose(o["point_normal"], o["stance_normal"]):
+            axn.plot(ts, o["point_normal"], color=c, ls="--", label=once("pinned point"))
+        axf.plot(ts, o["stance_friction"], color=c, lw=2)
+        if "swing_toe_normal" in o:
+            toe = o["swing_toe_normal"]
+            axn.plot(ts, toe, color=c, ls=":", label=once("held swing toe"))
+            # a toe that carries next to nothing (tl ends at zero by design) has no meaningful ratio
+            axf.plot(ts, np.where(toe > 0.05, o["swing_toe_friction"], np.nan), color=c, ls=":")
+        if o["foot_flat"][0] > 0.5:
+            cop = o["stance_cop"]
+            axc.plot(ts, cop, color=c, lw=2)
+            margin = float(np.min(np.minimum(cop, foot - cop)))
+            axc.text(mid, foot * 1.05, f"{margin:+.3f}", ha="center", va="bottom", fontsize=7,
+                     color="C3" if margin < 0 else "0.2")
+        axn.text(mid, 0, f"{float(np.min(o['stance_normal'])):.2f}", ha="center", va="top", fontsize=7)
+        for a in (axn, axf, axc):
+            a.axvline(ts[-1], color="0.6", ls=":", lw=0.8)
+    axd.set_yticks([])
+    axd.set_title(title)
+    axn.axhline(0.0, color="k", lw=0.8)
+    axn.set_ylabel("normal force [N]")
+    axn.legend(fontsize=7, title="numbers: least stance normal force [N]", title_fontsize=7)
+    axf.axhline(mu, color="C3", lw=1, ls="--", label=f"mu = {mu:g}")
+    axf.set_ylabel("|f_x| / f_y")
+    axf.legend(fontsize=7, title="solid: stance foot, dotted: held toe", title_fontsize=7)
+    axc.axhspan(0.0, foot, color="0.85", label="the sole (heel 0 to toe)")
+    axc.set_ylabel("centre of pressure\n[m ahead of the heel]")
+    axc.set_xlabel("time [s]")
+    axc.legend(fontsize=7, loc="lower right", title="flat sole only; numbers: least margin [m]", title_fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 # Outcome colours of basin maps, by name (jaxwalk.batch.OUTCOMES).
 OUTCOME_COLOURS = {
     "converged": "#2ca02c", "not_converged": "#bcbd22", "fall": "#d62728", "scuff": "#ff7f0e",

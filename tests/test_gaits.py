@@ -26,6 +26,7 @@ def test_cli_fixedpoint_finds_a_stable_passive_gait(name, tmp_path):
     assert s["period"] > 0 and s["step_length"] > 0
     for f in ("angles.png", "stick.png", "eigenvalues.png"):
         assert (tmp_path / f).stat().st_size > 1000
+    assert not (tmp_path / "ground.png").exists()  # no feasibility margins: no ground figure
 
 
 def test_simplest_walker_matches_garcias_published_gait():
@@ -78,3 +79,35 @@ def test_host_newton_takes_optimistix_newtons_iterates():
     z_optx, n_optx = jax.jit(lambda z0: fixed_point(m.MODEL, z0, p, TIGHT, 1e-10))(z0)
     assert int(iters) == int(n_optx) and 2 <= int(iters) < 40
     assert float(jnp.max(jnp.abs(z - z_optx))) < 1e-12
+
+
+def test_host_newton_stops_at_the_step_maps_rounding_floor(monkeypatch):
+    """Where P(z) carries rounding noise above tol / 100 (the biped at rtol 1e-10:
+    1e-11 to 1e-9 as the adaptive step sequence changes), the Cauchy rule never holds
+    and Newton used to wander to max_iter, ending converged or not by chance. It
+    stops at the first iterate within tol whose residual is not below half the last
+    one. The map here is linear, contraction 0.5, plus a deterministic 3e-11
+    noise of z; tol 1e-10."""
+    import jaxwalk.analysis.fixedpoint as fp
+
+    z_star = np.array([0.1, -0.2, 0.3])
+    A = np.diag([0.5, -0.3, 0.2])
+
+    def noisy(model, z, p, solver):
+        z = np.asarray(z)
+        noise = 3e-11 * np.sin(1e12 * z)  # changes completely between iterates
+        return jnp.asarray(A), jnp.asarray(z_star + A @ (z - z_star) + noise), _Ok()
+
+    class _Ok:
+        status = jnp.asarray(0)
+
+    monkeypatch.setattr(fp, "linearise", noisy)
+    seen = []
+    z, iters, (J, z1, _) = fp.newton(None, z_star + 0.1, None, None, tol=1e-10, max_iter=40,
+                                     callback=lambda k, r, s: seen.append(r))
+    residual = float(np.max(np.abs(np.asarray(z1) - np.asarray(z))))
+    assert residual <= 1e-10 and int(iters) < 6, seen
+    assert float(np.max(np.abs(np.asarray(z) - z_star))) < 1e-10
+    assert seen[-1] >= 0.5 * seen[-2]  # it stopped because the residual stopped falling
+    assert fp.at_floor(5e-11, 6e-11, 1e-10) and not fp.at_floor(1e-11, 6e-11, 1e-10)
+    assert not fp.at_floor(2e-10, 2e-10, 1e-10)  # never above tol

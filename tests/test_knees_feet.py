@@ -485,6 +485,25 @@ def test_feasibility_margins_are_the_ground_reactions_at_the_sampled_states(pape
     assert block["margins"]["min_normal"] > 0
 
 
+def test_the_ground_figure_draws_the_step_with_the_sole_flat_where_the_cop_margin_is_taken(first_step, tmp_path):
+    """``fixedpoint``'s ground.png: the stance foot's forces, friction ratios and centre
+    of pressure along the step. Its inputs are the domains' outputs: ``foot_flat`` is 1
+    exactly in the domains whose centre of pressure ``cop_margin`` reads (kl, hl, tl)
+    and 0 elsewhere, ``sole_length`` is r_h + r_t and ``friction_limit`` mu."""
+    from jaxwalk import plots
+
+    _, info = first_step
+    samples = []
+    for dom in kf.ORDER:
+        ts, xs, entry = _samples(info, dom, P, 8)
+        outs = jax.vmap(lambda t, x: kf.DOMAINS[dom].outputs(t, x, entry, P))(ts, xs)
+        assert np.all(np.asarray(outs["foot_flat"]) == float(dom in ("kl", "hl", "tl"))), dom
+        assert np.allclose(outs["sole_length"], float(P.r_h + P.r_t)) and np.allclose(outs["friction_limit"], P.mu)
+        samples.append((INDEX[dom], ts, xs, outs))
+    plots.ground(kf.MODEL, samples, tmp_path / "ground.png")
+    assert (tmp_path / "ground.png").stat().st_size > 10_000
+
+
 def test_a_stance_rest_angle_of_its_own_moves_the_stance_ankle_torque_alone(first_step):
     """dtheta0_stance shifts the stance ankle's spring by k dtheta0 in every domain
     and leaves the swing ankle's (and every other input) as it was; the flow sees

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..status import NEWTON, OK, STEP
 from ..simulate import step
-from .fixedpoint import newton_step, jacobian_program, usable
+from .fixedpoint import at_floor, newton_step, jacobian_program, usable
 
 OUTCOMES, OUTCOME = NEWTON.names, NEWTON.code
 
@@ -93,6 +93,7 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
     outcome, iters = np.full(n, -1), np.zeros(n, int)
     failed, dur = np.full(n, -1), np.zeros((n, k))
     last = np.zeros(n, bool)  # the next evaluation is the lane's last
+    previous = np.full(n, np.inf)  # each lane's last residual
     idle_p = jax.tree.map(lambda x: x[:1], params)
 
     def call(fn, take):
@@ -122,14 +123,15 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
         for j, i in enumerate(take):
             Jj, z1j, st, fd, du = (a[j] for a in out)
             J[i], z1[i], failed[i], dur[i] = Jj, z1j, fd, du
+            res = float(np.max(np.abs(z1j - z[i])))
             if st != OK:
                 outcome[i] = NEWTON.of(STEP, st)
             elif not usable(Jj, z1j, z[i], int(st)):
                 outcome[i] = OUTCOME["diverged"]
-            elif last[i]:
-                res = np.max(np.abs(z1j - z[i]))
+            elif last[i] or at_floor(res, previous[i], tol):
                 outcome[i] = OUTCOME["converged" if res <= tol else "not_converged"]
             else:
+                previous[i] = res
                 it = newton_step(z[i], Jj, z1j, eps)
                 if it is None:
                     outcome[i] = OUTCOME["singular"]

@@ -58,6 +58,14 @@ def newton_step(z, J, z1, eps):
     return z + diff, small
 
 
+def at_floor(residual: float, previous: float, tol: float) -> bool:
+    """Whether Newton has reached the step map's rounding floor: the residual is within
+    ``tol`` and is not below half the previous iterate's. (The Cauchy rule asks for
+    ``tol / 100``; where the integrator's error in ``P`` is larger, as for the biped at
+    rtol 1e-10 (~1e-10 to 1e-9), further steps only wander in the noise.)"""
+    return residual <= tol and residual >= 0.5 * previous
+
+
 def usable(J, z1, z, status) -> bool:
     """Whether a Newton iterate can go on: the step ended ``ok`` and all is finite."""
     return status == OK and bool(np.all(np.isfinite(z1 - z)) and np.all(np.isfinite(J)))
@@ -69,7 +77,8 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
     :func:`linearise` (``(dP/dz, P(z), info)``) that also gives the eigenvalues: no
     Newton program of its own. The iteration and its stopping rule are
     ``optimistix.Newton(rtol=tol/100, atol=tol/100)``'s (Cauchy termination: the
-    last step below ``atol + rtol |z|`` and ``|F|`` below ``atol``, max-norm).
+    last step below ``atol + rtol |z|`` and ``|F|`` below ``atol``, max-norm), and it
+    also stops at the map's rounding floor (:func:`at_floor`).
 
     Returns ``(z, iterations, (J, P(z), info) at z)``; ``z`` is ``z0`` where an
     iterate left the gait (a failed step) or stopped being finite. ``callback(k,
@@ -77,13 +86,18 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
     eps = tol * 1e-2
     z = np.asarray(z0, float)
     lin = linearise(model, jnp.asarray(z), p, solver)
+    previous = np.inf
     for k in range(max_iter):
         J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
+        residual = float(np.max(np.abs(z1 - z)))
         if callback is not None:
-            callback(k, float(np.max(np.abs(z1 - z))), name(info.status))
+            callback(k, residual, name(info.status))
         if not usable(J, z1, z, int(info.status)):
             z = np.asarray(z0, float)
             return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
+        if at_floor(residual, previous, tol):
+            return jnp.asarray(z), k, lin
+        previous = residual
         it = newton_step(z, J, z1, eps)
         if it is None:
             return jnp.asarray(z), k, lin

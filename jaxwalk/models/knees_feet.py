@@ -63,7 +63,9 @@ reaction, whose centre of pressure on ``y = 0`` is ``moment / normal``.
 Failures (every domain): ``fall`` (hip below ``fall_height * l``), ``scuff`` (a
 free toe or heel below the ground), ``contact_pull`` (the stance foot's total
 normal force, and in ts the held toe's, below zero); ``hyperextension`` (ts, tl:
-swing knee past straight). ``build(ground_checks=True)`` adds ``slip`` and
+swing knee past straight; it unlocks straight at heel strike, so its margin, the
+least sample after entry, reads the knee's bending rate at unlock times ts's
+duration / (n - 1)). ``build(ground_checks=True)`` adds ``slip`` and
 ``tip`` (centre of pressure off a flat stance foot in kl, hl, tl; in hl this is
 the pinned toe having to pull).
 
@@ -374,6 +376,9 @@ def reactions(name: str, dyn, qdd, lam, p) -> dict:
     }
 
 
+FLAT_FOOT = ("kl", "hl", "tl")  # the domains whose stance sole lies on the ground (hl: held by the heel row)
+
+
 def _diagnostics(name):
     def diagnostics(t, x, entry, p, dyn, u, qdd, lam):
         r = reactions(name, dyn, qdd, lam, p)
@@ -385,6 +390,9 @@ def _diagnostics(name):
             # centre of pressure, metres ahead of the stance heel's x; on the foot
             # iff 0 <= cop <= r_h + r_t (meaningful where the foot is flat)
             "stance_cop": r["cop"] - r["x_heel"],
+            "foot_flat": jnp.asarray(float(name in FLAT_FOOT)),  # 1: the stance sole on the ground
+            "sole_length": p.r_h + p.r_t,  # heel to toe [m]
+            "friction_limit": p.mu,
             "point_normal": r["point_normal"],
             "hip_height": pts["hip"][1],
             "swing_toe_height": pts["ns_toe"][1],
@@ -618,7 +626,7 @@ def _measures(S, info, p):
     normal = [o["stance_normal"] for _, o in S.values()] + [S["ts"][1]["swing_toe_normal"]]
     friction = [o["stance_friction"] for _, o in S.values()] + [S["ts"][1]["swing_toe_friction"]]
     foot = p.r_h + p.r_t
-    cops = jnp.concatenate([S[d][1]["stance_cop"] for d in ("kl", "hl", "tl")])
+    cops = jnp.concatenate([S[d][1]["stance_cop"] for d in FLAT_FOOT])
     # the feasibility margins' samples; the failure margins' without each domain's
     # entry sample, as margin_<failure> (a failure armed at entry may start at 0)
     margins = {

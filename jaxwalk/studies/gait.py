@@ -1,6 +1,7 @@
 """``jaxwalk fixedpoint``: Newton for a periodic gait from the config's initial
 state; its eigenvalues, period, durations and step length; one period's angles,
-stick figures and the spectrum. No gait is an answer: its status, where the last
+stick figures and the spectrum, and where the model has feasibility margins the
+ground reactions along the step (``ground.png``). No gait is an answer: its status, where the last
 step failed and what to try."""
 
 from dataclasses import dataclass
@@ -9,7 +10,7 @@ from ..config import Config, load
 from ..store import write_json
 from . import clear, finished
 
-FIGURES = ("angles.png", "stick.png", "eigenvalues.png")
+FIGURES = ("angles.png", "stick.png", "eigenvalues.png", "ground.png")
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,7 @@ class GaitResult:
     summary: dict
     segments: list | None  # one period's plot segments (None: no gait)
     offsets: list | None
+    ground: list | None = None  # the step's dense samples, for a model with feasibility margins
 
 
 def job(args) -> Job:
@@ -40,6 +42,7 @@ def run(job: Job, out=None) -> GaitResult:
 
     from ..analysis.fixedpoint import eigenvalues, find_gait, gait_status
     from ..progress import note
+    from ..simulate import trajectory
     from .records import failure_of, feasibility_of, finite_or_none, named, segments_of
 
     cfg = job.cfg
@@ -83,7 +86,8 @@ def run(job: Job, out=None) -> GaitResult:
                            f"or look for one (jaxwalk search, a [search] table)")
         return GaitResult(summary, None, None)
     segs, offsets = segments_of(model, p, solver, [info])
-    return GaitResult(summary, segs, offsets)
+    ground = None if feasibility is None else trajectory(model, info, p, solver, 60)
+    return GaitResult(summary, segs, offsets, ground)
 
 
 def report(job: Job, g: GaitResult, out) -> str:
@@ -99,6 +103,12 @@ def report(job: Job, g: GaitResult, out) -> str:
     plots.strip(cfg.model, cfg.params, g.segments, g.offsets, out / "stick.png", slope=cfg.model.slope(cfg.params),
                 frames_per_domain=6)
     plots.spectrum([complex(*e) for e in s["eigenvalues"]], out / "eigenvalues.png")
+    if g.ground is not None:
+        feasible = "feasible" if s["feasibility"]["feasible"] else "not feasible: " + ", ".join(
+            s["feasibility"]["violated"])
+        plots.ground(cfg.model, g.ground, out / "ground.png", title=f"{cfg.model.name}: ground reactions ({feasible})")
+    else:
+        clear(out, "ground.png")
     write_json(out / "summary.json", finished(s))
     mags = ", ".join(f"{m:.4g}" for m in s["eigenvalue_magnitudes"])
     return (f"{cfg.model.name}: {s['status']}, residual {s['residual']:.2e}, "
