@@ -186,3 +186,28 @@ def test_a_bad_search_table_is_one_line_and_exit_2(tmp_path, capsys, table, mess
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()  # refused before any work
+
+
+def test_continuation_joins_a_family_whose_states_step_by_more_than_family_tol():
+    """Two branches over a 1-D grid of 5 points whose states step by 0.3 a cell
+    (family_tol 0.1): branch A at points 0-3, branch B at 1-4. Continuation lanes
+    carried each branch from cell to cell; two lanes jumped from A to B (at point 3,
+    which has A too, and at point 4, where A has ended). The links join each branch
+    and keep the jumps out: two families, where family_tol alone leaves all eight apart."""
+    from jaxwalk.studies.search import OUTCOME, continuation_links, families
+
+    A = {k: np.array([0.3 * k, 0.0]) for k in range(4)}
+    B = {k: np.array([5.0 + 0.3 * k, 1.0]) for k in range(1, 5)}
+    gait_point = np.array(list(A) + list(B))
+    states = np.array(list(A.values()) + list(B.values()))
+    steps = [(k, k + 1, A[k], A[k + 1]) for k in range(3)] + [(k, k + 1, B[k], B[k + 1]) for k in range(1, 4)]
+    steps += [(2, 3, A[2], B[3]), (3, 4, A[3], B[4])]  # Newton from A jumped to B
+    lanes = {"point": np.array([q for _, q, _, _ in steps]), "source": np.array([r for r, _, _, _ in steps]),
+             "z0": np.array([z0 for _, _, z0, _ in steps]), "z": np.array([z for *_, z in steps]),
+             "outcome": np.full(len(steps), OUTCOME["converged"])}
+    nbrs = [[1], [0, 2], [1, 3], [2, 4], [3]]
+    links = continuation_links(lanes, gait_point, states, 1e-6)
+    assert len(links) == 6  # the six steps along the branches, neither jump
+    fam = families(gait_point, states, nbrs, 0.1, links)
+    assert len(set(fam[:4])) == 1 and len(set(fam[4:])) == 1 and fam[0] != fam[4]
+    assert len(set(families(gait_point, states, nbrs, 0.1))) == 8  # without the links: every gait alone

@@ -11,8 +11,9 @@ found only another gait (so every family spreads as far as it exists), pass
 after pass, until a pass finds no new gait.
 
 The converged lanes of a point, told apart at ``distinct_tol`` (max-norm), are its
-*gaits*; gaits at neighbouring points closer than ``family_tol`` are joined, and
-the connected sets are *families* (largest first). Each gait gets its eigenvalues
+*gaits*; gaits at neighbouring points closer than ``family_tol``, or joined by a
+continuation lane (Newton from one converged to the other, each the other's clear
+nearest), are joined, and the connected sets are *families* (largest first). Each gait gets its eigenvalues
 and every gait quantity of :func:`jaxwalk.analysis.quantities`.
 
 Chunks of ``chunk`` lanes are written as they finish (``DIR/chunks``), so a run
@@ -259,9 +260,39 @@ def _tasks(sp: Spec, lanes: dict, nbrs, n_points: int, tried: set) -> tuple[np.n
     return np.array(pt, int), np.array(src, int), np.array(z0, float).reshape(-1, s)
 
 
-def families(gait_point: np.ndarray, states: np.ndarray, nbrs, tol: float) -> np.ndarray:
+def continuation_links(lanes: dict, gait_point: np.ndarray, states: np.ndarray, tol: float) -> list:
+    """Pairs ``(g, h)`` of gaits joined by grid continuation: a lane at ``g``'s point,
+    started from gait ``h`` at a neighbouring point, converged to ``g`` (each matched
+    within ``tol``, the ``distinct_tol``), and the two are each other's unambiguous
+    nearest: no other gait at ``g``'s point is within twice ``|g - h|`` of ``h``, nor
+    one at ``h``'s point of ``g``. (Newton from a neighbour's gait that jumps to
+    another branch lands on a gait that is not the nearest one.)"""
+    at = {}
+    for g, q in enumerate(gait_point):
+        at.setdefault(int(q), []).append(g)
+
+    def match(q, z):
+        near = [(np.max(np.abs(states[g] - z)), g) for g in at.get(int(q), [])]
+        near = [c for c in near if c[0] <= tol]
+        return min(near)[1] if near else None
+
+    def nearest(a, b):  # a is the nearest of b's point's gaits to b by a clear margin
+        d = np.max(np.abs(states[a] - states[b]))
+        return all(np.max(np.abs(states[k] - states[b])) >= 2 * d for k in at[int(gait_point[a])] if k != a)
+
+    links = []
+    for i in np.flatnonzero((lanes["outcome"] == OUTCOME["converged"]) & (lanes["source"] >= 0)):
+        g, h = match(lanes["point"][i], lanes["z"][i]), match(lanes["source"][i], lanes["z0"][i])
+        if g is not None and h is not None and g != h and nearest(g, h) and nearest(h, g):
+            links.append((g, h))
+    return links
+
+
+def families(gait_point: np.ndarray, states: np.ndarray, nbrs, tol: float, links=()) -> np.ndarray:
     """Family index of each gait (largest family 0): connected through gaits at
-    neighbouring points within ``tol`` (max-norm) of each other."""
+    neighbouring points within ``tol`` (max-norm) of each other, or joined by a
+    continuation lane (``links``, :func:`continuation_links`: on a coarse grid a
+    family's states step by more than any fixed ``tol``)."""
     n = len(gait_point)
     parent = list(range(n))
 
@@ -279,6 +310,8 @@ def families(gait_point: np.ndarray, states: np.ndarray, nbrs, tol: float) -> np
             for h in at.get(int(r), []):
                 if np.max(np.abs(states[g] - states[h])) < tol:
                     parent[root(g)] = root(h)
+    for g, h in links:
+        parent[root(g)] = root(h)
     roots = [root(g) for g in range(n)]
     order = sorted(set(roots), key=lambda r: (-roots.count(r), roots.index(r)))
     rank = {r: k for k, r in enumerate(order)}
@@ -443,7 +476,8 @@ def summarize(cfg: Config, sp: Spec, pts, nbrs, lanes: dict, timing: dict, store
     states = lanes["z"][rows]
     eigs = np.array([eigenvalues(lanes["jacobian"][i]) for i in rows], complex).reshape(len(rows), states.shape[1])
     rho = np.max(np.abs(eigs), axis=1) if len(rows) else np.zeros(0)
-    fam = families(gait_point, states, nbrs, sp.family_tol)
+    fam = families(gait_point, states, nbrs, sp.family_tol,
+                   continuation_links(lanes, gait_point, states, sp.distinct_tol))
     qnames = tuple(n for n in known_quantities(cfg.model) if n not in SECOND_ORDER)
     qv = _quantities(cfg, sp, pts, lanes, rows, qnames, store)
     # a point's status: converged if it has a gait, else its lanes' most common outcome
