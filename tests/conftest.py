@@ -1,16 +1,25 @@
 """Shared, session-cached gaits (compiling a step map dominates test time)."""
 
+import atexit
 import functools
 import os
+import shutil
 import tempfile
 
 # The commands run in-process here turn on JAX's persistent compilation cache: give
-# the session a cache of its own, so that it never reads entries another process
-# (a second test run, a study) is writing at the same moment. (A test process that
-# holds many hundreds of compiled programs has crashed inside XLA, compiling or
-# loading one more: tests that run whole commands on new models do so in a
-# subprocess, as tests/test_recipes.py does.)
-os.environ.setdefault("JAXWALK_CACHE", tempfile.mkdtemp(prefix="jaxwalk-test-cache-"))
+# every test process a cache of its own, so that it never reads entries another
+# process (the other xdist worker, a second test run, a study) is writing at the
+# same moment, and remove it at exit. xdist workers inherit the controller's
+# environment, so a worker replaces the cache the controller made (it once shared
+# it: a worker aborted inside JAX's cache write). A JAXWALK_CACHE of the user's own
+# is kept (e.g. a warm cache for a quicker local run). (A test process that holds
+# many hundreds of compiled programs has crashed inside XLA, compiling or loading
+# one more: tests that run whole commands on new models do so in a subprocess, as
+# tests/test_recipes.py does.)
+if "JAXWALK_CACHE" not in os.environ or os.environ.get("JAXWALK_TEST_CACHE_MADE"):
+    _cache = tempfile.mkdtemp(prefix="jaxwalk-test-cache-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    os.environ["JAXWALK_CACHE"], os.environ["JAXWALK_TEST_CACHE_MADE"] = _cache, "1"
 
 import jax.numpy as jnp  # noqa: E402
 

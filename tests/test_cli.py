@@ -21,6 +21,12 @@ def test_simulate_writes_states_durations_and_status_per_step(tmp_path):
     assert abs(last["th_st"] - 0.32338856) < abs(first["th_st"] - 0.32338856)
     for f in ("angles.png", "stick.png"):
         assert (tmp_path / f).stat().st_size > 1000
+    from PIL import Image
+
+    # 3 steps of one domain, 6 frames each; Pillow merges a frame identical to the one
+    # before (the pose at each impact ends one step and starts the next)
+    with Image.open(tmp_path / "walk.gif") as gif:
+        assert 18 - 2 <= gif.n_frames <= 18
 
 
 def test_simulate_of_a_falling_walker_names_the_failure(tmp_path):

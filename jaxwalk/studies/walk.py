@@ -1,14 +1,16 @@
 """``jaxwalk simulate``: walk some steps from the config's initial state (or from
 its ``[start]``, a state off the section); each step's durations, state, failure
-and the extremes of every domain output; the angles and a stick-figure strip."""
+and the extremes of every domain output; the angles, a stick-figure strip and an
+animation of the first steps (``walk.gif``)."""
 
 from dataclasses import dataclass
 
 from ..config import SECTIONS, Config, ConfigError, load
 from ..store import write_json
-from . import finished
+from . import clear, finished
 
 MAX_STEPS = SECTIONS["simulate"]["steps"][2][1]
+GIF_STEPS = 5  # walk.gif shows the first steps only (a GIF of 200 steps takes minutes to write)
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,12 @@ def report(job: Job, w: Walk, out) -> str:
     cfg, s = job.cfg, w.summary
     plots.angles(cfg.model, w.segments, out / "angles.png")
     plots.strip(cfg.model, cfg.params, w.segments, w.offsets, out / "stick.png", slope=cfg.model.slope(cfg.params))
+    first = [g for g in w.segments if g[0] < GIF_STEPS]
+    if first:
+        plots.animate(cfg.model, cfg.params, first, w.offsets, out / "walk.gif", slope=cfg.model.slope(cfg.params),
+                      frames_per_domain=6)
+    else:
+        clear(out, "walk.gif")
     write_json(out / "summary.json", finished(s))
     return (f"{cfg.model.name}: {s['steps_completed']}/{s['steps_requested']} steps, "
             f"status {s['status']} -> {out}/summary.json")
