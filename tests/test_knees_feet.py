@@ -495,8 +495,9 @@ def test_the_ground_figure_draws_the_step_with_the_sole_flat_where_the_cop_margi
     _, info = first_step
     samples = []
     for dom in kf.ORDER:
-        ts, xs, entry = _samples(info, dom, P, 8)
-        outs = jax.vmap(lambda t, x: kf.DOMAINS[dom].outputs(t, x, entry, P))(ts, xs)
+        ts, xs, entry = _samples(info, dom, P, 40)  # the feasibility test's samples: compiled once
+        outs = jax.jit(jax.vmap(lambda t, x, e: kf.DOMAINS[dom].outputs(t, x, e, P), in_axes=(0, 0, None)))(
+            ts, xs, entry)
         assert np.all(np.asarray(outs["foot_flat"]) == float(dom in ("kl", "hl", "tl"))), dom
         assert np.allclose(outs["sole_length"], float(P.r_h + P.r_t)) and np.allclose(outs["friction_limit"], P.mu)
         samples.append((INDEX[dom], ts, xs, outs))
