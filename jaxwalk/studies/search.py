@@ -260,6 +260,14 @@ def _tasks(sp: Spec, lanes: dict, nbrs, n_points: int, tried: set) -> tuple[np.n
     return np.array(pt, int), np.array(src, int), np.array(z0, float).reshape(-1, s)
 
 
+def _by_point(gait_point: np.ndarray) -> dict:
+    """``{point: [gait, ...]}``."""
+    at = {}
+    for g, q in enumerate(gait_point):
+        at.setdefault(int(q), []).append(g)
+    return at
+
+
 def continuation_links(lanes: dict, gait_point: np.ndarray, states: np.ndarray, tol: float) -> list:
     """Pairs ``(g, h)`` of gaits joined by grid continuation: a lane at ``g``'s point,
     started from gait ``h`` at a neighbouring point, converged to ``g`` (each matched
@@ -267,9 +275,7 @@ def continuation_links(lanes: dict, gait_point: np.ndarray, states: np.ndarray, 
     nearest: no other gait at ``g``'s point is within twice ``|g - h|`` of ``h``, nor
     one at ``h``'s point of ``g``. (Newton from a neighbour's gait that jumps to
     another branch lands on a gait that is not the nearest one.)"""
-    at = {}
-    for g, q in enumerate(gait_point):
-        at.setdefault(int(q), []).append(g)
+    at = _by_point(gait_point)
 
     def match(q, z):
         near = [(np.max(np.abs(states[g] - z)), g) for g in at.get(int(q), [])]
@@ -302,9 +308,7 @@ def families(gait_point: np.ndarray, states: np.ndarray, nbrs, tol: float, links
             a = parent[a]
         return a
 
-    at = {}
-    for g, q in enumerate(gait_point):
-        at.setdefault(int(q), []).append(g)
+    at = _by_point(gait_point)
     for g, q in enumerate(gait_point):
         for r in nbrs[int(q)]:
             for h in at.get(int(r), []):
