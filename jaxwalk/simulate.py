@@ -1,21 +1,25 @@
 """Integrating the hybrid system: one domain with a diffrax ``Event``, a step
 through the whole cycle (the step map on the Poincare section), many steps.
 
-Guards and failures are terminating events (all crossing downwards). Each is
-*armed* over ``solver.arm_time`` after the domain's entry by a ramp of height 1
-(in units of the condition's scale, ``max(1, |value at entry|)``) that decays
-linearly to zero: a guard reads ``g - ramp`` (so a guard that starts
-on zero after a reset, as heel-strike does, cannot fire at entry) and a failure
-reads ``f + ramp`` (so one that starts at zero and goes negative fires at once,
-at a root the event's Newton can find: the armed functions are continuous).
-Entry states are checked explicitly too. A lane that has failed runs its
-remaining domains with ``t1 = t0``, i.e. at no cost.
+Guards and failures are terminating events. Each is *armed* over
+``solver.arm_time`` after the domain's entry by a ramp of height 1 (in units of
+the condition's scale, ``max(1, |value at entry|)``) that decays linearly to
+zero: a guard reads ``g - ramp`` (so a guard that starts on zero after a reset,
+as heel-strike does, cannot fire at entry) and a failure reads ``f + ramp`` (so
+one that starts at zero and goes negative fires at once). A guard crosses
+downwards and is root-found to its exact time (its reset follows, and the step
+map's derivative needs that time). A failure is a *boolean* event: it ends the
+domain at the end of the solver step in which it reads at or below zero, so its
+time is known to within that step and no root find (nor its derivative) of a
+failure is traced: nothing needs a failed lane's exact time. Entry states are
+checked explicitly too. A lane that has failed runs its remaining domains with
+``t1 = t0``, i.e. at no cost.
 
 A model with a mode table (:class:`jaxwalk.hybrid.Modes`, the biped's) runs its
 step as one ``lax.fori_loop`` over the domains around a single ``diffeqsolve``
 (:func:`flow_mode`): the dynamics are traced once per use site, whatever the
-number of domains, and its failures are one condition (their least armed
-value) beside the guard. Models without one run one :func:`flow` per domain.
+number of domains, and its failures are one boolean condition (their least
+armed value at or below zero) beside the guard. Models without one run one :func:`flow` per domain.
 """
 
 import diffrax as dfx
@@ -90,6 +94,11 @@ def _armed(f, i: int, sign: float, arm_time: float):
     return cond
 
 
+def _fired(cond):
+    """A failure's boolean event: its armed condition at or below zero."""
+    return lambda t, y, args, **kwargs: cond(t, y, args) <= 0.0
+
+
 def _first(names, values, tol) -> Array:
     """Code of the first failure in ``names`` with its value below ``-tol``, else OK."""
     status = jnp.asarray(OK)
@@ -133,8 +142,8 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     # t. A positive constant changes neither the event time nor its derivative.
     scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.stack(at_entry))))
     scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
-    conds = tuple(
-        _armed(f, i, -1.0 if i == 0 else +1.0, solver.arm_time) for i, f in enumerate(fns)
+    conds = (_armed(fns[0], 0, -1.0, solver.arm_time),) + tuple(
+        _fired(_armed(f, i, +1.0, solver.arm_time)) for i, f in enumerate(fns) if i > 0
     )
     event = dfx.Event(
         conds,
@@ -146,10 +155,9 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     t, x = sol.ts[-1], sol.ys[-1]
     fired = sol.result == dfx.RESULTS.event_occurred
     mask = sol.event_mask
-    # A failure that crossed zero in the last step ends the domain even if the root
-    # find then failed to converge (a kink, e.g. the minimum of two contact forces):
-    # which failure, and in which step, is known; its time only to within that step.
-    # A guard needs its exact time (its reset follows), so there it is solver_failed.
+    # A failure that fired ends the domain (in a step known, at a time known to
+    # within that step); a guard needs its exact time (its reset follows): if its
+    # root find failed to converge, solver_failed.
     crossed = (sol.result != dfx.RESULTS.successful) & jnp.any(jnp.stack(mask))  # fired or not
     out = jnp.where(sol.result == dfx.RESULTS.successful, CODE["time_limit"], CODE["solver_failed"])
     for (name, _), m in reversed(list(zip(domain.failures, mask[1:]))):
@@ -207,11 +215,11 @@ def _mode_guard(t, y, args, **kwargs):
 
 
 def _mode_failures(t, y, args, **kwargs):
-    """The least of a domain's armed, scaled failures: one condition for all of
-    them (the first to cross; which one, the caller finds at the end). Apart from
-    the guard, whose arming starts it at or below zero: inside the minimum that
-    would hide a failure crossing in the first step."""
-    return args[-1] * jnp.min(_mode_armed(t, y, args)[1])
+    """Whether any of a domain's armed, scaled failures is at or below zero: one
+    boolean condition for all of them (which one, the caller finds at the end).
+    Apart from the guard, whose arming starts it at or below zero: inside the
+    minimum that would hide a failure crossing in the first step."""
+    return jnp.min(_mode_armed(t, y, args)[1]) <= 0.0
 
 
 def _mode_term(t, x, args):
@@ -226,14 +234,13 @@ def _mode_norm(modes, d) -> _ActiveRMS:
 def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     """:func:`flow` for domain ``d`` (traced) of a mode table; ``x0`` padded.
 
-    Two event conditions: the guard, and the least armed value of the failures
-    (the dynamics are traced into them whatever the number of failures, and the
-    first failure to cross ends the domain). At the end the conditions are
-    evaluated once more: the least failure names the failure."""
+    Two event conditions: the guard, and whether the least armed value of the
+    failures is at or below zero (the dynamics are traced into them whatever the
+    number of failures). At the end the conditions are evaluated once more: the
+    least failure names the failure."""
     t0 = jnp.asarray(t0, float)
     tol, names = solver.failure_tol, modes.failures
-    memory = modes.enter(d, t0, x0, p)
-    g0, f0 = modes.conditions(d, t0, x0, memory, p)
+    memory, (g0, f0) = modes.enter(d, t0, x0, p)
     status = _first(names, f0, tol)  # entry checks: the first failure violated, then the guard
     status = jnp.where((status == OK) & (g0 < -tol), CODE["guard_order"], status)
     status = jnp.where(prior != OK, prior, status)
@@ -256,8 +263,8 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
         named = jnp.where(which == i, CODE[names[i]], named)
     fired = sol.result == dfx.RESULTS.event_occurred
     guard, failed = sol.event_mask
-    # a failure that crossed in the last step is named even if its root find did
-    # not converge; a guard needs its exact time (its reset follows): solver_failed
+    # a failure that fired is named; a guard whose root find did not converge is
+    # solver_failed (it needs its exact time: its reset follows)
     crossed = (sol.result != dfx.RESULTS.successful) & (guard | failed)
     out = jnp.where(sol.result == dfx.RESULTS.successful, CODE["time_limit"], CODE["solver_failed"])
     out = jnp.where(crossed & failed, named, out)
@@ -419,6 +426,6 @@ def sample_domain(domain: Domain, t0, x0, ts, p, solver: Solver):
 @eqx.filter_jit
 def sample_mode(modes, d, t0, x0, ts, p, solver: Solver):
     """:func:`sample_domain` for domain ``d`` (traced) of a mode table; padded states."""
-    memory = modes.enter(d, t0, x0, p)
+    memory = modes.enter(d, t0, x0, p)[0]
     return _solve(dfx.ODETerm(_mode_term), t0, ts[-1], x0, (modes, d, memory, p), solver,
                   dfx.SaveAt(ts=ts), norm=_mode_norm(modes, d)).ys

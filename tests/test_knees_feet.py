@@ -318,7 +318,7 @@ def test_time_independent_lambda_law_does_not_depend_on_the_entry_time(phase_law
     def fields(p_):
         out = []
         for t0 in (0.0, 5.0):
-            entry, memory = domain.entry(t0, x0, p_), modes.enter(i, t0, modes.pad(x0, i), p_)
+            entry, memory = domain.entry(t0, x0, p_), modes.enter(i, t0, modes.pad(x0, i), p_)[0]
             for tau in (0.01, 0.05):
                 out.append(np.asarray(domain.vector_field(t0 + tau, x, entry, p_)))
                 out.append(np.asarray(modes.unpad(modes.vector_field(i, t0 + tau, modes.pad(x, i), memory, p_), i)))
@@ -522,8 +522,8 @@ def test_a_stance_rest_angle_of_its_own_moves_the_stance_ankle_torque_alone(firs
         assert du[0] == pytest.approx(float(P.k) * d, rel=1e-12) and np.all(du[1:] == 0.0), dom
         modes = kf.MODEL.modes
         xp = modes.pad(x, i)
-        f0 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, P), P)
-        f1 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, shifted), shifted)
+        f0 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, P)[0], P)
+        f1 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, shifted)[0], shifted)
         g0 = kf.DOMAINS[dom].vector_field(0.0, x, kf.DOMAINS[dom].entry(0.0, x, P), P)
         g1 = kf.DOMAINS[dom].vector_field(0.0, x, kf.DOMAINS[dom].entry(0.0, x, shifted), shifted)
         if dom == "hs":  # lambda-zeroing sets hs's stance-ankle torque (the virtual heel's) whatever the spring's

@@ -47,7 +47,7 @@ def test_mode_table_equals_the_domains_pointwise(ground_checks):
             x_in = x + 0.02 * jax.random.normal(jax.random.split(k)[0], x.shape)  # entered here
             entry = dom.entry(0.0, x_in, p)
             xp = modes.pad(x, d)
-            memory = modes.enter(d, 0.0, modes.pad(x_in, d), p)
+            memory = modes.enter(d, 0.0, modes.pad(x_in, d), p)[0]
             lam0 = 0.0 if entry.memory is None else entry.memory
             assert _close(memory[1], lam0), name
             t = 0.013  # lambda-zeroing's reference has moved on from lambda_0
@@ -84,8 +84,9 @@ def test_biped_step_on_the_mode_table_equals_the_unrolled_domains():
 
 def test_a_failure_crossing_in_the_first_solver_step_is_caught_on_the_table():
     """ts entered with the swing knee straight and bending backwards: the
-    hyperextension margin starts at 0 and falls, so the domain must end at once as
-    ``hyperextension``, on the table as in the domain's own flow. (With the guard
+    hyperextension margin starts at 0 and falls, so the domain must end as
+    ``hyperextension`` at the end of its first solver step (a failure is a boolean
+    event), on the table as in the domain's own flow. (With the guard
     inside the failures' minimum, its arming -- at or below 0 at entry -- hid this
     crossing and the lane ran on: 126 of 1,000 basin states became solver_failed.)"""
     solver = jw.Solver(rtol=1e-8, atol=1e-10)
@@ -100,4 +101,5 @@ def test_a_failure_crossing_in_the_first_solver_step_is_caught_on_the_table():
     table = jax.jit(lambda x: jw.simulate.flow_mode(kf.MODEL.modes, d, 0.0, kf.MODEL.modes.pad(x, d), p, solver))(x)
     hyper = jw.STATUSES.index("hyperextension")
     assert int(own.status) == int(table.status) == hyper
-    assert float(table.t) < 1e-5 and abs(float(table.t) - float(own.t)) < 1e-9
+    # its first accepted solver step ends at 5.0 ms; ts lasts ~0.1 s on the gait
+    assert 0.0 < float(table.t) < 0.01 and abs(float(table.t) - float(own.t)) < 1e-9

@@ -107,18 +107,19 @@ def test_failed_lanes_in_a_batch_cost_no_steps_after_failure_and_do_not_poison_o
 @pytest.mark.parametrize("t0", [0.0, 0.6, 7.0])
 def test_a_failure_that_starts_at_zero_and_goes_negative_fires_at_entry(t0):
     """After heel-strike the kneed walker's trailing knee unlocks at zero angle; if
-    it is pushed backwards it hyperextends at once (a named failure at ~arm_time,
-    not a NaN or a failed event root find); pushed forwards it flexes and walks on.
-    Entry times away from 0 (a domain entered mid-step) pin down that the event's
-    root find converges where float64 resolves t only to ~1e-16 |t|."""
+    it is pushed backwards it hyperextends at once (a named failure at the end of
+    the domain's first solver step, not a NaN or a time limit); pushed forwards it
+    flexes and walks on. Entry times away from 0 (a domain entered mid-step) pin
+    down that the arming works where float64 resolves t only to ~1e-16 |t|."""
     from jaxwalk.models import kneed
 
     m, p, g = gait("kneed")
     x0 = kneed.LOCKED_DOMAIN.reset(m.MODEL.section.embed(g.z, p), p)
     bad = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(-1.0), p, TIGHT)
     assert jw.STATUSES[int(bad.status)] == "hyperextension"
-    # (1 + 1e-9): t - t0 rounds at ulp(7.0) ~ 1e-15 = 1e-9 arm_time
-    assert 0.0 < float(bad.t) - t0 <= TIGHT.arm_time * (1 + 1e-9)
+    # named at the end of its first accepted solver step (1.5 ms here; num_steps also
+    # counts the rejected ones), not after the 0.1 s + the flexing knee's domain lasts
+    assert 0.0 < float(bad.t) - t0 < 0.005
     assert bool(jnp.all(jnp.isfinite(bad.x)))
     good = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(1.0), p, TIGHT)
     assert jw.STATUSES[int(good.status)] == "ok" and float(good.t) - t0 > 0.1

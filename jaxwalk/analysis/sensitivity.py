@@ -168,7 +168,7 @@ def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
     xs = dense(ds, info.t_entry, x0, ts)  # (k, n, 2N)
 
     def margins(d, t0, x_in, t, x):
-        memory = modes.enter(d, t0, x_in, p)
+        memory = modes.enter(d, t0, x_in, p)[0]
         return modes.conditions(d, t, x, memory, p)[1]
 
     fs = jax.vmap(jax.vmap(margins, (None, None, None, 0, 0)))(ds, info.t_entry, x0, ts, xs)  # (k, n, F)

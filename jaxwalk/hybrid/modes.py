@@ -35,8 +35,10 @@ class Modes(eqx.Module):
     max_duration: eqx.AbstractVar[float]
 
     @abc.abstractmethod
-    def enter(self, d, t0, x0: Array, p) -> Array:
-        """Entry memory of domain ``d`` (e.g. lambda-zeroing's ``t0`` and ``lambda_0``)."""
+    def enter(self, d, t0, x0: Array, p) -> tuple[Array, tuple[Array, Array]]:
+        """``(memory, conditions)`` at the entry ``(t0, x0)`` of domain ``d``: what it
+        remembers (e.g. lambda-zeroing's ``t0`` and ``lambda_0``), and
+        :meth:`conditions` there (one evaluation of the dynamics serves both)."""
 
     @abc.abstractmethod
     def vector_field(self, d, t, x: Array, memory: Array, p) -> Array:

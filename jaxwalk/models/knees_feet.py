@@ -824,7 +824,10 @@ class Cycle(Modes):
 
     @eqx.filter_jit
     def _closed_loop(self, d, t, x, memory, p):
-        T = self._terms(d, x, p)
+        return self._loop(self._terms(d, x, p), t, memory, p)
+
+    def _loop(self, T, t, memory, p):
+        """The closed loop on the mechanics ``T`` of :meth:`_terms`: ``(T, u, qdd, lambda)``."""
         r, u = T["r"], T["u"]
         # lambda-zeroing (eq. 14): one more input at lz_j, so that the multiplier
         # follows lambda_0 - a (t - t0) - b (x_hip - x_hip0); its gain s = d lambda / d u_j
@@ -848,17 +851,22 @@ class Cycle(Modes):
         f_u = T["Minvh"] - T["MinvB"] @ T["u"]
         return r["lz_sel"] @ self._multipliers(T, (f_u[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
 
+    @eqx.filter_jit
     def enter(self, d, t0, x0, p):
+        # one evaluation of the mechanics for the memory and the entry conditions
         T = self._terms(d, x0, p)
         lam0 = jnp.where(T["r"]["lz_on"] & ~T["r"]["lz_zero"], self._lz0(T), 0.0)
-        return jnp.stack([jnp.asarray(t0, float), lam0, T["pts"]["hip"][0]])
+        memory = jnp.stack([jnp.asarray(t0, float), lam0, T["pts"]["hip"][0]])
+        return memory, self._conditions(*self._loop(T, t0, memory, p), p)
 
     def vector_field(self, d, t, x, memory, p):
         return jnp.concatenate([split(x)[1], self._closed_loop(d, t, x, memory, p)[2]])
 
     @eqx.filter_jit
     def conditions(self, d, t, x, memory, p):
-        T, u, qdd, lam = self._closed_loop(d, t, x, memory, p)
+        return self._conditions(*self._closed_loop(d, t, x, memory, p), p)
+
+    def _conditions(self, T, u, qdd, lam, p):
         r, pts = T["r"], T["pts"]
         a = _angles_of(r["angles"], T["q"])
         knee = a[4] - a[3]
