@@ -408,10 +408,17 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
         else:  # one program for every domain
             xs = sample_mode(model.modes, jnp.asarray(i), t0, model.modes.pad(info.x_entry[j], i), ts, p, solver)
             xs = jax.vmap(lambda x: model.modes.unpad(x, i))(xs)
-        entry = domain.entry(t0, info.x_entry[j], p)
-        outs = jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
-        out.append((i, ts, xs, outs))
+        out.append((i, ts, xs, sample_outputs(domain, t0, info.x_entry[j], ts, xs, p)))
     return out
+
+
+@eqx.filter_jit
+def sample_outputs(domain: Domain, t0, x0, ts, xs, p) -> dict:
+    """``domain``'s outputs (a dict of ``(len(ts), ...)`` arrays) at the states ``xs``
+    ``(len(ts), 2n)`` at the times ``ts``, entered at ``t0`` in ``x0``: one compiled
+    program per domain (eagerly, each of its operations would compile on its own)."""
+    entry = domain.entry(t0, x0, p)
+    return jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
 
 
 @eqx.filter_jit
