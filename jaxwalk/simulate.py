@@ -158,10 +158,9 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     # A failure that fired ends the domain (in a step known, at a time known to
     # within that step); a guard needs its exact time (its reset follows): if its
     # root find failed to converge, solver_failed.
-    crossed = (sol.result != dfx.RESULTS.successful) & jnp.any(jnp.stack(mask))  # fired or not
     out = jnp.where(sol.result == dfx.RESULTS.successful, CODE["time_limit"], CODE["solver_failed"])
     for (name, _), m in reversed(list(zip(domain.failures, mask[1:]))):
-        out = jnp.where(crossed & m, CODE[name], out)
+        out = jnp.where(m, CODE[name], out)
     out = jnp.where(fired & mask[0], OK, out)
     # Two events inside one step: the guard wins the tie (diffrax #639), so re-check;
     # a failure still standing at a time limit is the more specific answer.
@@ -265,9 +264,8 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     guard, failed = sol.event_mask
     # a failure that fired is named; a guard whose root find did not converge is
     # solver_failed (it needs its exact time: its reset follows)
-    crossed = (sol.result != dfx.RESULTS.successful) & (guard | failed)
     out = jnp.where(sol.result == dfx.RESULTS.successful, CODE["time_limit"], CODE["solver_failed"])
-    out = jnp.where(crossed & failed, named, out)
+    out = jnp.where(failed, named, out)
     out = jnp.where(fired & guard, OK, out)
     late = _first(names, f, tol)  # a failure still standing at the guard or the time limit
     out = jnp.where((out == OK) | ((out == CODE["time_limit"]) & (late != OK)), late, out)
