@@ -8,7 +8,9 @@ zero: a guard reads ``g - ramp`` (so a guard that starts on zero after a reset,
 as heel-strike does, cannot fire at entry) and a failure reads ``f + ramp`` (so
 one that starts at zero and goes negative fires at once). A guard crosses
 downwards and is root-found to its exact time (its reset follows, and the step
-map's derivative needs that time). A failure is a *boolean* event: it ends the
+map's derivative needs that time): bisected inside the solver step that brackets
+it, so only the condition's value is traced there, and differentiated by the
+implicit function theorem. A failure is a *boolean* event: it ends the
 domain at the end of the solver step in which it reads at or below zero, so its
 time is known to within that step and no root find (nor its derivative) of a
 failure is traced: nothing needs a failed lane's exact time. Entry states are
@@ -72,6 +74,56 @@ def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=No
                            adjoint=ADJOINTS[solver.adjoint](), throw=False)
 
 
+class _Bracketed(optx.AbstractRootFinder):
+    """Bisection on diffrax's event root find, whose function returns one value per
+    event condition, each held at zero but the one that fired (a boolean one reads
+    the distance to the step's end): the root of their sum is the fired one's.
+    Bisection traces the condition once (Newton: its linearisation, the dynamics'
+    tangent included); the crossing time's derivative is the implicit function
+    theorem's either way (optimistix's ``ImplicitAdjoint``, on the conditions as
+    diffrax gives them). ``scale`` multiplies the sum: Bisection has one ``atol``,
+    for its bracket and for the value, and here they differ."""
+
+    solver: optx.Bisection
+    scale: float = eqx.field(static=True)
+
+    rtol = property(lambda self: self.solver.rtol)
+    atol = property(lambda self: self.solver.atol)
+    norm = property(lambda self: self.solver.norm)
+
+    def _sum(self, fn):
+        def summed(y, args):
+            out, aux = fn(y, args)
+            return self.scale * sum(jax.tree_util.tree_leaves(out)), aux
+
+        return summed
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        f_struct = jax.ShapeDtypeStruct((), jax.tree_util.tree_leaves(f_struct)[0].dtype)
+        return self.solver.init(self._sum(fn), y, args, options, f_struct, aux_struct, tags)
+
+    def step(self, fn, y, args, options, state, tags):
+        return self.solver.step(self._sum(fn), y, args, options, state, tags)
+
+    def terminate(self, fn, y, args, options, state, tags):
+        return self.solver.terminate(self._sum(fn), y, args, options, state, tags)
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.solver.postprocess(self._sum(fn), y, aux, args, options, state, tags, result)
+
+
+_BRACKET = 1e-20  # s: below any float spacing of t that a step reaches
+
+
+def _root_finder(solver: "Solver") -> _Bracketed:
+    """The guard's crossing: bisected from the solver step that brackets it (the
+    condition falls through it: ``flip``) until the bracket is at most a few floats
+    of t wide (``2 eps |t|``) and the condition's value below ``event_tol``. A
+    coarser bracket would move the root by up to its width with the rounding of the
+    condition (a batched or a differently fused program: not the same bits)."""
+    bisect = optx.Bisection(rtol=2 * float(jnp.finfo(float).eps), atol=_BRACKET, flip=True)
+    return _Bracketed(bisect, _BRACKET / solver.event_tol)
+
 class Flow(eqx.Module):
     """The end of one domain: time, state, status code, its entry."""
 
@@ -134,8 +186,8 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     active = status == OK
     t1 = jnp.where(active, t0 + domain.max_duration, t0)
 
-    # The event's Newton stops when both its step in t and |value| are below
-    # event_tol. So each condition is divided by max(1, |its value at entry|) (a
+    # The guard's bisection stops when its bracket is below event_tol (1 + |t|) and
+    # |value| below event_tol. So each condition is divided by max(1, |its value at entry|) (a
     # guard in newtons rounds at ~1e-13 N) and, in _armed, multiplied by arm_time:
     # in the arming window the ramp's slope is 1 / arm_time, and unscaled the value
     # would move by ulp(t) / arm_time (1e-10 at t = 0.5) between adjacent floats of
@@ -147,7 +199,7 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     )
     event = dfx.Event(
         conds,
-        root_finder=optx.Newton(rtol=solver.event_tol, atol=solver.event_tol),
+        root_finder=_root_finder(solver),
         direction=tuple(False for _ in conds),
     )
     term = dfx.ODETerm(lambda t, x, args: domain.vector_field(t, x, *args[:2]))
@@ -249,7 +301,7 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.concatenate([g0[None], f0]))))
     scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
     event = dfx.Event((_mode_guard, _mode_failures),
-                      root_finder=optx.Newton(rtol=solver.event_tol, atol=solver.event_tol),
+                      root_finder=_root_finder(solver),
                       direction=(False, False))
     args = (modes, d, memory, p, scales, t0, solver.arm_time)
     sol = _solve(dfx.ODETerm(_mode_term), t0, t1, x0, args, solver, dfx.SaveAt(t1=True), event,

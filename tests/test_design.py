@@ -62,6 +62,19 @@ def test_ift_gradients_match_central_differences_of_resolved_fixed_points():
             assert abs(fq - dq[q][k]) <= 1e-5 * abs(dq[q][k]), (k, q, float(fq), float(dq[q][k]))
 
 
+def test_a_fixed_point_at_the_maps_rounding_floor_keeps_its_ift_derivative():
+    # at tol = 1e-14 Newton's own rule (|F| < tol / 100 = 1e-16) is out of reach of
+    # the map's rounding noise (~1e-15 here): the answer is still a fixed point to
+    # tol, and its derivative is the IFT's, not a silent zero; it equals the one at
+    # tol = 1e-10 (where Newton's rule is met) to the difference of the two points
+    m, p0, g = gait("compass", gamma=0.01)
+    M = m.MODEL
+    d = {tol: jax.jit(jax.jacfwd(lambda s: fixed_point(M, g.z, replace(p0, slope=s), TIGHT, tol=tol)[0]))(
+        p0.slope) for tol in (1e-10, 1e-14)}
+    assert np.max(np.abs(d[1e-10])) > 0.1
+    np.testing.assert_allclose(d[1e-14], d[1e-10], rtol=1e-7)
+
+
 def _config(**optimize):
     raw = {
         "model": "compass",

@@ -126,8 +126,9 @@ def test_a_failure_that_starts_at_zero_and_goes_negative_fires_at_entry(t0):
 
 
 def test_a_failure_whose_root_find_does_not_converge_is_still_named():
-    """Newton cannot converge on a cube-root crossing (each step overshoots by 2x).
-    A failure crossing that way is still that failure, in the step where it
+    """A condition that jumps across zero has no root to converge to (bisected to
+    adjacent floats of t it still reads 1e-6 s of ramp, against a tolerance of
+    1e-13). A failure crossing that way is still that failure, in the step where it
     crossed; a guard crossing that way is solver_failed (its exact time is needed
     for the reset), never a silently located exit."""
     from jaxwalk.hybrid.domain import Domain
@@ -135,14 +136,14 @@ def test_a_failure_whose_root_find_does_not_converge_is_still_named():
     def field(t, x, entry, p):
         return jnp.array([x[1], 0.0])
 
-    cusp = lambda t, x, entry, p: -jnp.cbrt(t - 0.3)  # > 0 before t = 0.3
+    jump = lambda t, x, entry, p: jnp.where(t < 0.3, 1.0, -1.0)  # > 0 before t = 0.3
     later = lambda t, x, entry, p: 1.0 - t
     ident = lambda x, p: x
     x0 = jnp.array([0.0, 1.0])
-    failing = Domain("d", ("q",), field, later, ident, failures=(("fall", cusp),))
+    failing = Domain("d", ("q",), field, later, ident, failures=(("fall", jump),))
     f = jw.flow(failing, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(f.status)] == "fall"
     assert 0.0 < float(f.t) <= 1.0 and bool(jnp.all(jnp.isfinite(f.x)))
-    guarded = Domain("d", ("q",), field, cusp, ident, failures=(("fall", later),))
+    guarded = Domain("d", ("q",), field, jump, ident, failures=(("fall", later),))
     g = jw.flow(guarded, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(g.status)] == "solver_failed"

@@ -2,10 +2,13 @@
 compare outcome, steps survived and failed step state by state (and the final
 section states): the check that a faster core keeps every basin answer.
 
-    python experiments/basin/resample.py [--n 1000] [--seed 0]
+    python experiments/basin/resample.py [--n 1000] [--seed 0] [--with solver_failed ...]
         [--config configs/basin_paper.toml] [--npz experiments/basin/paper/basin.npz]
+        [--json resample.json]
 
-Prints the counts and writes ``resample.json`` beside the npz.
+``--with`` adds every state whose committed outcome is one of those named (a rare
+outcome a random sample would miss). Prints the counts and writes them to ``--json``
+(default ``resample.json`` beside the npz).
 """
 
 import argparse
@@ -28,6 +31,8 @@ def main(argv=None):
     ap.add_argument("--npz", default="experiments/basin/paper/basin.npz")
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--with", dest="extra", nargs="+", default=[], choices=OUTCOMES)
+    ap.add_argument("--json", help="where to write the counts (default: resample.json beside the npz)")
     a = ap.parse_args(argv)
     compilation_cache()
     cfg = load(a.config)
@@ -36,14 +41,16 @@ def main(argv=None):
     t = time.time()
     g = find_gait(cfg.model, cfg.initial, cfg.params, cfg.solver, fp["tol"], fp["max_iter"])
     z_star = np.asarray(g.z)
-    pick = np.sort(np.random.default_rng(a.seed).choice(len(ref["states"]), a.n, replace=False))
+    pick = np.random.default_rng(a.seed).choice(len(ref["states"]), a.n, replace=False)
+    extra = np.flatnonzero(np.isin(ref["outcome"], [OUTCOMES.index(o) for o in a.extra]))
+    pick = np.union1d(pick, extra)
     r = run_batch(cfg.model, ref["states"][pick], cfg.params, cfg.solver, b.steps, z_star, b.tol,
                   chunk=b.chunk, batch=b.batch, stop_near=b.stop_near)
     names = list(ref["outcome_names"])
     assert names == list(OUTCOMES), (names, OUTCOMES)
     same = r.outcome == ref["outcome"][pick]
     out = {
-        "n": a.n, "seed": a.seed, "wall_s": round(time.time() - t, 1),
+        "n": len(pick), "seed": a.seed, "with": a.extra, "wall_s": round(time.time() - t, 1),
         "z_star_max_diff": float(np.max(np.abs(z_star - ref["z_star"]))),
         "outcome_equal": int(same.sum()),
         "survived_equal": int((r.survived == ref["survived"][pick]).sum()),
@@ -54,7 +61,7 @@ def main(argv=None):
                     for i, o in zip(pick[~same], r.outcome[~same])],
     }
     print(json.dumps(out, indent=1))
-    Path(a.npz).with_name("resample.json").write_text(json.dumps(out, indent=1) + "\n")
+    Path(a.json or Path(a.npz).with_name("resample.json")).write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -110,25 +110,31 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
     guess that leaves the gait gives a non-finite or non-converged ``z*``: check it
     with :func:`jaxwalk.analysis.find_gait`; its derivative is then zero, never NaN.
 
-    Newton runs undifferentiated; a second, zero-step root find at its answer
-    carries the IFT (optimistix differentiates any root find implicitly). Where
-    Newton failed, that second problem is ``z - z_newton`` (finite derivatives),
-    because the IFT's linear solve refuses non-finite operators."""
+    Newton (``tol / 100``, as :func:`jaxwalk.analysis.newton`) runs
+    undifferentiated; a second, zero-step root find at its answer carries the IFT
+    (optimistix differentiates any root find implicitly). Newton has converged if
+    its rule is met or, as the host Newton's floor, its last residual is within
+    ``tol``. Where it failed, that second problem is ``z - z_newton`` (finite
+    derivatives), because the IFT's linear solve refuses non-finite operators."""
     solver = solver.replace(adjoint="forward")
 
     def F(z, p_):
         z1, info = step(model, z, p_, solver)
-        return jnp.where(info.status == OK, z1 - z, jnp.nan)
+        r = jnp.where(info.status == OK, z1 - z, jnp.nan)
+        return r, r  # aux: the residual where Newton last evaluated it
 
     newton = optx.Newton(rtol=tol * 1e-2, atol=tol * 1e-2)
     sol = optx.root_find(F, newton, jax.lax.stop_gradient(z0), args=jax.lax.stop_gradient(p),
-                         max_steps=max_iter, throw=False)
+                         has_aux=True, max_steps=max_iter, throw=False)
     z = jax.lax.stop_gradient(sol.value)
-    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(z))
+    # converged by Newton's rule, or at the map's rounding floor (its last residual
+    # within tol, where tol / 100 lies below the integrator's noise in P)
+    floor = jnp.max(jnp.abs(sol.aux)) <= tol
+    ok = ((sol.result == optx.RESULTS.successful) | floor) & jnp.all(jnp.isfinite(z))
 
     def G(y, args):
         p_, ok_, z_ = args
-        return jnp.where(ok_, F(y, p_), y - z_)
+        return jnp.where(ok_, F(y, p_)[0], y - z_)
 
     implicit = optx.root_find(G, newton, z, args=(p, ok, z), max_steps=0, throw=False,
                               adjoint=optx.ImplicitAdjoint())
