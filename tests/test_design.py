@@ -65,15 +65,18 @@ def test_ift_gradients_match_central_differences_of_resolved_fixed_points():
 def test_a_fixed_point_at_the_maps_rounding_floor_keeps_its_ift_derivative():
     # at tol = 1e-14 Newton's own rule (|F| < tol / 100 = 1e-16) is out of reach of
     # the map's rounding noise (~1e-15 here): the answer is still a fixed point to
-    # tol, and its derivative is the IFT's, not a silent zero; it equals the one at
-    # tol = 1e-10 (where Newton's rule is met) to the difference of the two points
+    # tol, and its derivative is the IFT's, not a silent zero: central differences of
+    # fully re-solved fixed points (h = 1e-5, as above)
     m, p0, g = gait("compass", gamma=0.01)
     M = m.MODEL
-    d = {tol: jax.jit(jax.jacfwd(lambda s: fixed_point(M, g.z, replace(p0, slope=s), TIGHT, tol=tol)[0]))(
-        p0.slope) for tol in (1e-10, 1e-14)}
-    assert np.max(np.abs(d[1e-10])) > 0.1
-    np.testing.assert_allclose(d[1e-14], d[1e-10], rtol=1e-7)
-
+    dz = jax.jit(jax.jacfwd(lambda s: fixed_point(M, g.z, replace(p0, slope=s), TIGHT, tol=1e-14)[0]))(
+        p0.slope)
+    h = 1e-5
+    fz = [find_gait(M, g.z, replace(p0, slope=p0.slope + s * h), TIGHT, tol=1e-13) for s in (1, -1)]
+    assert all(float(f.residual) < 1e-12 for f in fz)
+    fd = (fz[0].z - fz[1].z) / (2 * h)
+    assert np.max(np.abs(fd)) > 0.1
+    assert np.max(np.abs(fd - dz)) <= 1e-5 * np.max(np.abs(fd)), (dz, fd)
 
 def _config(**optimize):
     raw = {
