@@ -124,6 +124,7 @@ def _root_finder(solver: "Solver") -> _Bracketed:
     bisect = optx.Bisection(rtol=2 * float(jnp.finfo(float).eps), atol=_BRACKET, flip=True)
     return _Bracketed(bisect, _BRACKET / solver.event_tol)
 
+
 class Flow(eqx.Module):
     """The end of one domain: time, state, status code, its entry."""
 
@@ -186,8 +187,8 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     active = status == OK
     t1 = jnp.where(active, t0 + domain.max_duration, t0)
 
-    # The guard's bisection stops when its bracket is below event_tol (1 + |t|) and
-    # |value| below event_tol. So each condition is divided by max(1, |its value at entry|) (a
+    # The guard's bisection stops when its bracket is a few floats of t wide and
+    # |value| is below event_tol (_root_finder). So each condition is divided by max(1, |its value at entry|) (a
     # guard in newtons rounds at ~1e-13 N) and, in _armed, multiplied by arm_time:
     # in the arming window the ramp's slope is 1 / arm_time, and unscaled the value
     # would move by ulp(t) / arm_time (1e-10 at t = 0.5) between adjacent floats of

@@ -78,6 +78,7 @@ def test_a_fixed_point_at_the_maps_rounding_floor_keeps_its_ift_derivative():
     assert np.max(np.abs(fd)) > 0.1
     assert np.max(np.abs(fd - dz)) <= 1e-5 * np.max(np.abs(fd)), (dz, fd)
 
+
 def _config(**optimize):
     raw = {
         "model": "compass",
