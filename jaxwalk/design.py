@@ -24,7 +24,6 @@ from .analysis.fixedpoint import linearise
 from .analysis.sensitivity import SECOND_ORDER, basin_ingredients, basin_radius, failures, known_quantities, fixed_point, quantities
 from .params import replace
 from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
-from .simulate import step
 from .status import OK
 
 def to_u(prob: Problem, p) -> jnp.ndarray:
@@ -98,18 +97,19 @@ def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, second=("s
     def f(u_):
         p = _at(p0, names, lo, hi, u_)
         z, _ = fixed_point(model, z0, p, solver, tol)
-        q, extra = quantities(model, z, p, solver, every, samples, basin)
-        q = {**q, **{k: getattr(p, k) for k in names}}
+        # where Newton broke down (NaN), the status reported is the step's from the
+        # guess (its failure), and the quantities are NaN
+        finite = jnp.all(jnp.isfinite(z))
+        q, extra = quantities(model, jnp.where(finite, z, z0), p, solver, every, samples, basin)
+        q = {**{k: jnp.where(finite, v, jnp.nan) for k, v in q.items()}, **{k: getattr(p, k) for k in names}}
+        if "eigenvalues" in extra:
+            extra["eigenvalues"] = jnp.where(finite, extra["eigenvalues"], jnp.nan)
         return (q, z), (q, z, extra)
 
     (dq, dz), (q, z, extra) = jax.jacfwd(f, has_aux=True)(u)
-    p = _at(p0, names, lo, hi, u)
-    # where Newton broke down (NaN), report the step from the guess: its failure
-    z_at = jnp.where(jnp.all(jnp.isfinite(z)), z, z0)
-    z1, info = step(model, z_at, p, solver)
-    ok = (info.status == OK) & jnp.all(jnp.isfinite(z))
-    residual = jnp.where(ok, jnp.max(jnp.abs(z1 - z)), jnp.inf)
-    return Evaluation(q, dq, z, dz, residual, info.status, extra.get("eigenvalues"))
+    ok = (extra["status"] == OK) & jnp.all(jnp.isfinite(z))
+    residual = jnp.where(ok, jnp.max(jnp.abs(extra["next"] - z)), jnp.inf)
+    return Evaluation(q, dq, z, dz, residual, extra["status"], extra.get("eigenvalues"))
 
 
 _ingredients = eqx.filter_jit(basin_ingredients)

@@ -46,3 +46,18 @@ def test_scipy_and_batched_jax_step_maps_agree(tp):
     line = tp.ratio_line(ratio)
     assert re.fullmatch(r"ratio_vs_scipy: \d+\.\d", line), line
     assert float(line.split(": ")[1]) == pytest.approx(ratio, abs=0.05)
+
+
+def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
+    spec = importlib.util.spec_from_file_location(
+        "bench_programs", ROOT / "experiments" / "benchmarks" / "programs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cfg = tmp_path / "design.toml"
+    cfg.write_text('model = "simplest"\n[optimize]\ntune = { slope = [0.005, 0.012] }\n'
+                   'objective = [{ quantity = "spectral_radius" }]\nspectral_derivative = "central"\n')
+    rows = mod.main(["--models", "simplest", "--programs", "step", "--no-compile", "--design", str(cfg)])
+    assert [r["program"] for r in rows] == ["step", "design (central)"]
+    # the design program holds the step map more than once (Newton, the IFT, the
+    # quantities' Jacobian), and is counted whole
+    assert rows[1]["stablehlo_lines"] > 2 * rows[0]["stablehlo_lines"] > 0

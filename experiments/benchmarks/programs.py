@@ -9,6 +9,12 @@ domains (``modes=None``: one solve per domain), in the same process.
     python experiments/benchmarks/programs.py                  # the biped, both ways
     python experiments/benchmarks/programs.py --models compass kneed simplest knees_feet
     python experiments/benchmarks/programs.py --no-compile     # sizes and trace only
+    python experiments/benchmarks/programs.py --models --design configs/optimize_robust.toml  # design only
+
+``--design CONFIG ...`` adds, for each optimize config, its design program
+(``jaxwalk.design.jet``: Newton, the implicit function theorem and every gait
+quantity with its derivative in the tuned parameters, as one iteration of
+``jaxwalk optimize`` compiles it): lines, trace + lowering, compile, run.
 """
 
 import argparse
@@ -58,6 +64,31 @@ def measure(model, p, z, solver, what: str, compile_: bool = True) -> dict:
     return out
 
 
+def measure_design(path: str, compile_: bool = True) -> dict:
+    """The design program of the optimize config at ``path``, at its start."""
+    from jaxwalk.config import load
+    from jaxwalk.design import basin_of, jet, problem, second_order, to_u
+
+    cfg = load(path)
+    prob = problem(cfg)
+    second = second_order(prob) if prob.spectral_derivative == "exact" else ()
+    args = (cfg.model, prob.names, cfg.params, jnp.array(prob.lo), jnp.array(prob.hi), to_u(prob, cfg.params),
+            cfg.initial, cfg.solver, cfg.raw["fixedpoint"]["tol"], prob.samples, second, basin_of(cfg.model, prob))
+    t0 = time.perf_counter()
+    lowered = jet.lower(*args)
+    t1 = time.perf_counter()
+    out = {"model": cfg.model_name, "core": path, "program": f"design ({prob.spectral_derivative})",
+           "stablehlo_lines": len(lowered.as_text().splitlines()), "trace_lower_s": round(t1 - t0, 2)}
+    if compile_:
+        compiled = lowered.compile()
+        t2 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        t3 = time.perf_counter()
+        out.update(compile_s=round(t2 - t1, 2), first_run_s=round(t3 - t2, 3))
+    out["peak_rss_mb"] = round(_rss_mb())
+    return out
+
+
 def setup(name: str):
     m = models.get(name)
     solver = BIPED_SOLVER if name == "knees_feet" else jw.Solver()
@@ -90,13 +121,17 @@ def run(names, compile_=True, programs=("step", "jacfwd"), baseline=True) -> lis
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", nargs="+", default=["knees_feet"])
+    ap.add_argument("--models", nargs="*", default=["knees_feet"])
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--programs", nargs="+", default=["step", "jacfwd"])
+    ap.add_argument("--design", nargs="*", default=[], metavar="CONFIG", help="optimize configs")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
-    rows = run(a.models, not a.no_compile, tuple(a.programs), not a.no_baseline)
+    rows = run(a.models, not a.no_compile, tuple(a.programs), not a.no_baseline) if a.models else []
+    for path in a.design:
+        rows.append(measure_design(path, not a.no_compile))
+        print(json.dumps(rows[-1]), flush=True)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)

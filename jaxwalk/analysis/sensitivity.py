@@ -25,6 +25,7 @@ import optimistix as optx
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
+from .fixedpoint import linearise
 from .lyapunov import invariant_radius
 from ..simulate import Solver, sample_domain, sample_mode, step
 from ..status import OK
@@ -82,6 +83,12 @@ def basin_ingredients(model: HybridModel, z: Array, p, solver: Solver, n: int = 
     forward-mode program. Each sample is its own margin, not only the least one: a
     sample that is not the least at ``z`` but falls fast with the state (a second
     dip of the knee angle) is what fails first under a perturbation."""
+    return _ingredients(model, z, p, solver, n)[:4]
+
+
+def _ingredients(model, z, p, solver, n):
+    """:func:`basin_ingredients`, then the step's ``(z1, info)`` and its samples
+    (:func:`samples`)."""
     solver = solver.replace(adjoint="forward")
     names = failures(model)
 
@@ -89,11 +96,11 @@ def basin_ingredients(model: HybridModel, z: Array, p, solver: Solver, n: int = 
         z1, info = step(model, z_, p, solver)
         S = samples(model, info, p, solver, n)
         ms = [_sampled(S, f"margin_{k}") for k in names]
-        return (z1, ms), ms
+        return (z1, ms), (ms, (z1, info), S)
 
-    (J, Gs), ms = jax.jacfwd(f, has_aux=True)(z)
+    (J, Gs), (ms, out, S) = jax.jacfwd(f, has_aux=True)(z)
     owner = np.repeat(np.arange(len(names)), [x.shape[0] for x in ms])
-    return J, jnp.concatenate(ms), jnp.concatenate(Gs), owner
+    return J, jnp.concatenate(ms), jnp.concatenate(Gs), owner, out, S
 
 
 def basin_radius(J: Array, m: Array, G: Array, owner, basin: tuple | None = None) -> Array:
@@ -111,8 +118,9 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
     with :func:`jaxwalk.analysis.find_gait`; its derivative is then zero, never NaN.
 
     Newton (``tol / 100``, as :func:`jaxwalk.analysis.newton`) runs
-    undifferentiated; a second, zero-step root find at its answer carries the IFT
-    (optimistix differentiates any root find implicitly). Newton has converged if
+    undifferentiated; a second root find that starts at its answer and evaluates
+    nothing (``_Found``) carries the IFT (optimistix differentiates any root find
+    implicitly). Newton has converged if
     its rule is met or, as the host Newton's floor, its last residual is within
     ``tol``. Where it failed, that second problem is ``z - z_newton`` (finite
     derivatives), because the IFT's linear solve refuses non-finite operators."""
@@ -136,9 +144,31 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
         p_, ok_, z_ = args
         return jnp.where(ok_, F(y, p_)[0], y - z_)
 
-    implicit = optx.root_find(G, newton, z, args=(p, ok, z), max_steps=0, throw=False,
-                              adjoint=optx.ImplicitAdjoint())
+    implicit = optx.root_find(G, _Found(), z, args=(p, ok, z), throw=False, adjoint=optx.ImplicitAdjoint())
     return implicit.value, sol.stats["num_steps"]
+
+
+class _Found(optx.AbstractRootFinder):
+    """The root finder of a root already found: it returns its start and evaluates
+    nothing, so that ``optimistix.ImplicitAdjoint`` carries the implicit function
+    theorem at that point without a second solver (a zero-step Newton's body, the
+    map and its Jacobian, is compiled although it never runs)."""
+
+    rtol: float = 0.0
+    atol: float = 0.0
+    norm = staticmethod(optx.max_norm)
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        return None
+
+    def step(self, fn, y, args, options, state, tags):
+        return y, state, None
+
+    def terminate(self, fn, y, args, options, state, tags):
+        return jnp.array(True), optx.RESULTS.successful
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
 
 
 def samples(model: HybridModel, info, p, solver: Solver, n: int):
@@ -193,7 +223,7 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
                n: int = 41, basin: tuple | None = None) -> tuple[dict[str, Array], dict]:
     """``({name: scalar}, extra)`` at the section state ``z`` (a fixed point, for
     gait quantities). Only what ``names`` needs is computed. ``extra`` holds the
-    step's ``status`` and, if the spectral radius was asked for, ``eigenvalues``
+    step's ``status``, its end state ``next`` (one step from ``z``) and, if the spectral radius was asked for, ``eigenvalues``
     (complex, unsorted). ``basin = (scale (s,), use (k,) bool)`` (default ones and
     every failure): ``basin_radius``'s perturbation units and the margins it counts
     (:func:`failures` order)."""
@@ -202,25 +232,29 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
     for k in names:
         if k not in known:
             raise ValueError(f"unknown gait quantity {k!r} for {model.name}; known: {', '.join(known)}")
-    _, info = step(model, z, p, solver)
+    # one step serves every quantity: its Jacobian, where one is asked for, comes
+    # from the same forward-mode solve (and basin_radius's samples with it)
+    if "basin_radius" in names:
+        J, m, G, owner, (z1, info), S = _ingredients(model, z, p, solver, n)
+    elif "spectral_radius" in names:
+        (J, z1, info), S = linearise(model, z, p, solver), None
+    else:
+        (z1, info), S = step(model, z, p, solver), None
     period = jnp.sum(info.durations)
     length = model.step_length(info, p)
     q = {"period": period, "step_length": length, "speed": length / period}
     for d, dur in zip(model.domain_names, info.durations):
         q[f"duration_{d}"], q[f"share_{d}"] = dur, dur / period
-    extra = {"status": info.status}
+    extra = {"status": info.status, "next": z1}
     if "basin_radius" in names:
-        J, m, G, owner = basin_ingredients(model, z, p, solver, n)
         q["basin_radius"] = basin_radius(J, m, G, owner, basin)
     if "spectral_radius" in names:
-        if "basin_radius" not in names:
-            J = jax.jacfwd(lambda z_: step(model, z_, p, solver)[0])(z)
         ev = jnp.linalg.eigvals(J)
         q["spectral_radius"] = jnp.max(jnp.abs(ev))
         extra["eigenvalues"] = ev
     sampled = [k for k in names if k not in q]
     if sampled:
-        S = samples(model, info, p, solver, n)
+        S = samples(model, info, p, solver, n) if S is None else S
         if "cost_of_transport" in names:
             work = sum(jnp.trapezoid(jnp.sum(jnp.abs(o["joint_power"]), axis=-1), ts)
                        for ts, o in S.values())
