@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
+from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
@@ -125,10 +126,10 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
     ``tol``. Where it failed, that second problem is ``z - z_newton`` (finite
     derivatives), because the IFT's linear solve refuses non-finite operators."""
     solver = solver.replace(adjoint="forward")
+    residual = _newton_residual(model, solver)
 
     def F(z, p_):
-        z1, info = step(model, z, p_, solver)
-        r = jnp.where(info.status == OK, z1 - z, jnp.nan)
+        r = residual(z, p_)
         return r, r  # aux: the residual where Newton last evaluated it
 
     newton = optx.Newton(rtol=tol * 1e-2, atol=tol * 1e-2)
@@ -142,10 +143,38 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
 
     def G(y, args):
         p_, ok_, z_ = args
-        return jnp.where(ok_, F(y, p_)[0], y - z_)
+        z1, info = step(model, y, p_, solver)
+        return jnp.where(ok_, jnp.where(info.status == OK, z1 - y, jnp.nan), y - z_)
 
     implicit = optx.root_find(G, _Found(), z, args=(p, ok, z), throw=False, adjoint=optx.ImplicitAdjoint())
     return implicit.value, sol.stats["num_steps"]
+
+
+def _newton_residual(model: HybridModel, solver: Solver):
+    """Newton's ``F(z, p) = P(z, p) - z`` (NaN where the step fails), whose
+    derivative in ``z`` is the Jacobian computed with it by one forward-mode solve
+    (:func:`jaxwalk.analysis.linearise`). Linearising the map instead solves it
+    twice per Newton step: its primal, then its tangent with the primal again. It
+    has no derivative in ``p`` (``fixed_point``'s is the IFT's, on ``step``)."""
+    def value_and_jac(z, p):
+        J, z1, info = linearise(model, z, p, solver)
+        ok = info.status == OK
+        return jnp.where(ok, z1 - z, jnp.nan), jnp.where(ok, J - jnp.eye(z.shape[0]), jnp.nan)
+
+    @jax.custom_jvp
+    def F(z, p):
+        return value_and_jac(z, p)[0]
+
+    def jvp(primals, tangents):
+        (z, p), (dz, dp) = primals, tangents
+        if not all(isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(
+                dp, is_leaf=lambda t: isinstance(t, SymbolicZero))):
+            raise NotImplementedError("Newton's residual is differentiated in the state only")
+        r, Jr = value_and_jac(z, p)
+        return r, jnp.zeros_like(r) if isinstance(dz, SymbolicZero) else Jr @ dz
+
+    F.defjvp(jvp, symbolic_zeros=True)
+    return F
 
 
 class _Found(optx.AbstractRootFinder):
