@@ -121,9 +121,8 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
     Newton (``tol / 100``, as :func:`jaxwalk.analysis.newton`) runs
     undifferentiated; a second root find that starts at its answer and evaluates
     nothing (``_Found``) carries the IFT (optimistix differentiates any root find
-    implicitly). Newton has converged if
-    its rule is met or, as the host Newton's floor, its last residual is within
-    ``tol``. Where it failed, that second problem is ``z - z_newton`` (finite
+    implicitly). Newton has converged if its rule is met or, as the host Newton's
+    floor, its last residual is within ``tol``. Where it failed, that second problem is ``z - z_newton`` (finite
     derivatives), because the IFT's linear solve refuses non-finite operators."""
     solver = solver.replace(adjoint="forward")
     residual = _newton_residual(model, solver)
@@ -252,8 +251,8 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
                n: int = 41, basin: tuple | None = None) -> tuple[dict[str, Array], dict]:
     """``({name: scalar}, extra)`` at the section state ``z`` (a fixed point, for
     gait quantities). Only what ``names`` needs is computed. ``extra`` holds the
-    step's ``status``, its end state ``next`` (one step from ``z``) and, if the spectral radius was asked for, ``eigenvalues``
-    (complex, unsorted). ``basin = (scale (s,), use (k,) bool)`` (default ones and
+    step's ``status``, its end state ``next`` (one step from ``z``) and, if the
+    spectral radius was asked for, ``eigenvalues`` (complex, unsorted). ``basin = (scale (s,), use (k,) bool)`` (default ones and
     every failure): ``basin_radius``'s perturbation units and the margins it counts
     (:func:`failures` order)."""
     solver = solver.replace(adjoint="forward")
