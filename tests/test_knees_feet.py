@@ -314,13 +314,14 @@ def test_time_independent_lambda_law_does_not_depend_on_the_entry_time(phase_law
     _, xs, _ = _samples(info, dom, p)
     x0, x = xs[0], xs[15]
     domain = kf.DOMAINS[dom]
+    own = jax.jit(lambda t0, t, p_: domain.vector_field(t, x, domain.entry(t0, x0, p_), p_))  # one program
 
     def fields(p_):
         out = []
         for t0 in (0.0, 5.0):
-            entry, memory = domain.entry(t0, x0, p_), modes.enter(i, t0, modes.pad(x0, i), p_)[0]
+            memory = modes.enter(i, t0, modes.pad(x0, i), p_)[0]
             for tau in (0.01, 0.05):
-                out.append(np.asarray(domain.vector_field(t0 + tau, x, entry, p_)))
+                out.append(np.asarray(own(t0, t0 + tau, p_)))
                 out.append(np.asarray(modes.unpad(modes.vector_field(i, t0 + tau, modes.pad(x, i), memory, p_), i)))
         return out
 
@@ -329,7 +330,7 @@ def test_time_independent_lambda_law_does_not_depend_on_the_entry_time(phase_law
     assert all(np.array_equal(f, phase[k % 2]) for k, f in enumerate(phase))  # no clock: bitwise
     ramp = fields(P)
     assert np.max(np.abs(ramp[0] - ramp[2])) > 1e-6  # the paper's law: the time since entry matters
-    flows = [_mode_flow(jnp.asarray(i), t0, modes.pad(x0, i), p) for t0 in (0.0, 5.0)]
+    flows = [_mode_flow(jnp.asarray(i), jnp.asarray(t0), modes.pad(x0, i), p) for t0 in (0.0, 5.0)]  # one program
     assert all(int(f.status) == OK for f in flows)
     # the solver's times differ by the rounding of t0 + t (ulp(5) = 9e-16)
     assert float(flows[1].t - 5.0) == pytest.approx(float(flows[0].t), abs=1e-10)

@@ -2,6 +2,11 @@
 indexed by the domain) is the same hybrid system as its five domains: pointwise,
 and through a whole step of the single-solve core against the unrolled one."""
 
+import collections
+import dataclasses
+import logging
+import re
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -32,6 +37,18 @@ def _close(new, old):
     return np.max(np.abs(new - old)) <= REL * max(1.0, np.max(np.abs(old)))
 
 
+def _domain_side(dom):
+    """Domain ``dom``'s own entry memory, vector field, guard, failures and reset at
+    one state, as one compiled program (op by op, they compiled each primitive)."""
+
+    def at(t, x, x_in, p):
+        entry = dom.entry(0.0, x_in, p)
+        failures = {n: f(t, x, entry, p) for n, f in dom.failures}
+        return entry.memory, dom.vector_field(t, x, entry, p), dom.guard(t, x, entry, p), failures, dom.reset(x, p)
+
+    return jax.jit(at)
+
+
 @pytest.mark.parametrize("ground_checks", [False, True])
 def test_mode_table_equals_the_domains_pointwise(ground_checks):
     model = kf.build(ground_checks=ground_checks)
@@ -41,27 +58,54 @@ def test_mode_table_equals_the_domains_pointwise(ground_checks):
     key = jax.random.PRNGKey(0)
     for d, name in enumerate(kf.ORDER):
         dom = model.domains[d]
+        own_side = _domain_side(dom)
         for _ in range(3):
             key, k = jax.random.split(key)
             x = jnp.asarray(STATES[name]) + 0.05 * jax.random.normal(k, (len(STATES[name]),))
             x_in = x + 0.02 * jax.random.normal(jax.random.split(k)[0], x.shape)  # entered here
-            entry = dom.entry(0.0, x_in, p)
+            t = 0.013  # lambda-zeroing's reference has moved on from lambda_0
+            lam0, own_vf, own_guard, own, own_reset = own_side(t, x, x_in, p)
             xp = modes.pad(x, d)
             memory = modes.enter(d, 0.0, modes.pad(x_in, d), p)[0]
-            lam0 = 0.0 if entry.memory is None else entry.memory
-            assert _close(memory[1], lam0), name
-            t = 0.013  # lambda-zeroing's reference has moved on from lambda_0
+            assert _close(memory[1], 0.0 if lam0 is None else lam0), name
             vf = modes.vector_field(d, t, xp, memory, p)
-            assert _close(modes.unpad(vf, d), dom.vector_field(t, x, entry, p)), name
+            assert _close(modes.unpad(vf, d), own_vf), name
             assert np.all(np.asarray(vf)[[i for i in range(10) if i % 5 >= modes.dims[d]]] == 0.0)
             g, f = modes.conditions(d, t, xp, memory, p)
-            assert _close(g, dom.guard(t, x, entry, p)), name
-            own = dict(dom.failures)
+            assert _close(g, own_guard), name
             for fname, v in zip(modes.failures, f):
-                assert _close(v, own[fname](t, x, entry, p)) if fname in own else float(v) == 1.0, (name, fname)
+                assert _close(v, own[fname]) if fname in own else float(v) == 1.0, (name, fname)
             assert set(own) <= set(modes.failures)
             after = modes.reset(d, xp, p)
-            assert _close(modes.unpad(after, (d + 1) % 5), dom.reset(x, p)), name
+            assert _close(modes.unpad(after, (d + 1) % 5), own_reset), name
+
+
+def test_calling_the_table_for_another_domain_or_time_does_not_compile_it_again():
+    """From Python, with the domain an ``int`` and the time a ``float``: each of the
+    table's compiled functions compiles at most once for all five domains and every
+    time (through ``eqx.filter_jit`` a Python scalar is static: five domains times
+    four times of entry compiled ``enter`` twenty times)."""
+    # a table no other test has compiled (the time limit is static; these functions
+    # do not read it), so that each function compiles here exactly once
+    modes, p = dataclasses.replace(kf.MODEL.modes, max_duration=2.5), kf.Params()
+    messages = []
+    handler = logging.Handler()
+    handler.emit = lambda record: messages.append(record.getMessage())
+    logging.getLogger("jax").addHandler(handler)
+    try:
+        with jax.log_compiles():
+            for d, name in enumerate(kf.ORDER):
+                xp = modes.pad(jnp.asarray(STATES[name]), d)
+                for t in (0.0, 0.25, 1.0, 5.0):
+                    memory = modes.enter(d, t, xp, p)[0]
+                    jax.block_until_ready((modes.vector_field(d, t + 0.01, xp, memory, p),
+                                           modes.conditions(d, t + 0.01, xp, memory, p), modes.reset(d, xp, p)))
+    finally:
+        logging.getLogger("jax").removeHandler(handler)
+    compiled = collections.Counter(re.match(r"Compiling jit\((\w+)\)", m).group(1)
+                                   for m in messages if m.startswith("Compiling jit("))
+    table = {k: n for k, n in compiled.items() if any(w in k for w in ("enter", "closed_loop", "conditions", "reset"))}
+    assert table and max(table.values()) == 1, table
 
 
 def test_biped_step_on_the_mode_table_equals_the_unrolled_domains():

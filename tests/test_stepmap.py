@@ -49,8 +49,9 @@ def test_grad_with_reverse_adjoint_equals_jacfwd_in_state_and_parameters():
     def scalar(z, slope, solver):
         return w @ jw.step(m.MODEL, z, eqx.tree_at(lambda q: q.slope, p, slope), solver)[0]
 
-    gz, gs = jax.grad(scalar, argnums=(0, 1))(g.z, p.slope, rev)
-    fz, fs = jax.jacfwd(scalar, argnums=(0, 1))(g.z, p.slope, TIGHT)
+    # each compiled as one program (op by op, every primitive compiled on its own)
+    gz, gs = eqx.filter_jit(jax.grad(scalar, argnums=(0, 1)))(g.z, p.slope, rev)
+    fz, fs = eqx.filter_jit(jax.jacfwd(scalar, argnums=(0, 1)))(g.z, p.slope, TIGHT)
     np.testing.assert_allclose(gz, w @ g.jacobian, atol=1e-9)
     np.testing.assert_allclose(gz, fz, atol=1e-10)
     np.testing.assert_allclose(gs, fs, atol=1e-10)

@@ -142,11 +142,15 @@ def fixed_point(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1
 
     def G(y, args):
         p_, ok_, z_ = args
-        z1, info = step(model, y, p_, solver)
-        return jnp.where(ok_, jnp.where(info.status == OK, z1 - y, jnp.nan), y - z_)
+        return jnp.where(ok_, _residual(y, *step(model, y, p_, solver)), y - z_)
 
     implicit = optx.root_find(G, _Found(), z, args=(p, ok, z), throw=False, adjoint=optx.ImplicitAdjoint())
     return implicit.value, sol.stats["num_steps"]
+
+
+def _residual(z, z1, info):
+    """``P(z) - z`` from the step ``(z1, info)`` from ``z``; NaN where it failed."""
+    return jnp.where(info.status == OK, z1 - z, jnp.nan)
 
 
 def _newton_residual(model: HybridModel, solver: Solver):
@@ -157,8 +161,7 @@ def _newton_residual(model: HybridModel, solver: Solver):
     has no derivative in ``p`` (``fixed_point``'s is the IFT's, on ``step``)."""
     def value_and_jac(z, p):
         J, z1, info = linearise(model, z, p, solver)
-        ok = info.status == OK
-        return jnp.where(ok, z1 - z, jnp.nan), jnp.where(ok, J - jnp.eye(z.shape[0]), jnp.nan)
+        return _residual(z, z1, info), jnp.where(info.status == OK, J - jnp.eye(z.shape[0]), jnp.nan)
 
     @jax.custom_jvp
     def F(z, p):

@@ -752,6 +752,12 @@ def _spd_solve(K, b):
     return jnp.stack(x)
 
 
+def _traced(d, t):
+    """The domain index and the time as arrays: through ``eqx.filter_jit`` a Python
+    int or float would be static, and every new one would compile the table again."""
+    return jnp.asarray(d), jnp.asarray(t, float)
+
+
 class Cycle(Modes):
     """The biped's five domains (``ORDER``) as one mode table: the equations of
     ``DOMAINS`` and ``RESETS`` (a test holds them equal), written once over the
@@ -763,7 +769,9 @@ class Cycle(Modes):
     jvp, vmap) and lowered as one function called from every site, not re-traced
     at each of them (the step's trace 6.2 -> 2.4 s, its ``jacfwd`` 25 -> 4.5 s; the
     answers are bitwise the same; XLA inlines them again, so compile time is not
-    changed)."""
+    changed). The public methods take the domain index and the time as arrays
+    (a Python ``int`` or ``float`` is turned into one first), so calling them for
+    another domain or time does not compile them again."""
 
     table: tuple = eqx.field(static=True)  # ((column, nested tuple with a row per domain), ...)
     rates: tuple = eqx.field(static=True)
@@ -851,8 +859,11 @@ class Cycle(Modes):
         f_u = T["Minvh"] - T["MinvB"] @ T["u"]
         return r["lz_sel"] @ self._multipliers(T, (f_u[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
 
-    @eqx.filter_jit
     def enter(self, d, t0, x0, p):
+        return self._enter(*_traced(d, t0), x0, p)
+
+    @eqx.filter_jit
+    def _enter(self, d, t0, x0, p):
         # one evaluation of the mechanics for the memory and the entry conditions
         T = self._terms(d, x0, p)
         lam0 = jnp.where(T["r"]["lz_on"] & ~T["r"]["lz_zero"], self._lz0(T), 0.0)
@@ -860,10 +871,13 @@ class Cycle(Modes):
         return memory, self._conditions(*self._loop(T, t0, memory, p), p)
 
     def vector_field(self, d, t, x, memory, p):
-        return jnp.concatenate([split(x)[1], self._closed_loop(d, t, x, memory, p)[2]])
+        return jnp.concatenate([split(x)[1], self._closed_loop(*_traced(d, t), x, memory, p)[2]])
+
+    def conditions(self, d, t, x, memory, p):
+        return self._conditions_at(*_traced(d, t), x, memory, p)
 
     @eqx.filter_jit
-    def conditions(self, d, t, x, memory, p):
+    def _conditions_at(self, d, t, x, memory, p):
         return self._conditions(*self._closed_loop(d, t, x, memory, p), p)
 
     def _conditions(self, T, u, qdd, lam, p):
@@ -890,8 +904,11 @@ class Cycle(Modes):
         ])[: len(self.failures)]
         return guard, jnp.where(r["failing"][: len(self.failures)], values, 1.0)
 
-    @eqx.filter_jit
     def reset(self, d, x, p):
+        return self._reset(_traced(d, 0.0)[0], x, p)
+
+    @eqx.filter_jit
+    def _reset(self, d, x, p):
         r = self.row(d)
         q, qd = split(x)
         zero = lambda i: jnp.zeros(i.shape)
