@@ -1,6 +1,7 @@
 """The biped's mode table (one vector field, one set of conditions, one reset,
-indexed by the domain) is the same hybrid system as its five domains: pointwise,
-and through a whole step of the single-solve core against the unrolled one."""
+indexed by the domain) is the same hybrid system as its five domains: pointwise
+(with the same outputs), and through a whole step of the single-solve core
+against the unrolled one."""
 
 import collections
 import dataclasses
@@ -38,13 +39,14 @@ def _close(new, old):
 
 
 def _domain_side(dom):
-    """Domain ``dom``'s own entry memory, vector field, guard, failures and reset at
-    one state, as one compiled program (op by op, they compiled each primitive)."""
+    """Domain ``dom``'s own entry memory, vector field, guard, failures, reset and
+    outputs at one state, as one compiled program (op by op, they compiled each primitive)."""
 
     def at(t, x, x_in, p):
         entry = dom.entry(0.0, x_in, p)
         failures = {n: f(t, x, entry, p) for n, f in dom.failures}
-        return entry.memory, dom.vector_field(t, x, entry, p), dom.guard(t, x, entry, p), failures, dom.reset(x, p)
+        return (entry.memory, dom.vector_field(t, x, entry, p), dom.guard(t, x, entry, p), failures, dom.reset(x, p),
+                dom.outputs(t, x, entry, p))
 
     return jax.jit(at)
 
@@ -64,7 +66,7 @@ def test_mode_table_equals_the_domains_pointwise(ground_checks):
             x = jnp.asarray(STATES[name]) + 0.05 * jax.random.normal(k, (len(STATES[name]),))
             x_in = x + 0.02 * jax.random.normal(jax.random.split(k)[0], x.shape)  # entered here
             t = 0.013  # lambda-zeroing's reference has moved on from lambda_0
-            lam0, own_vf, own_guard, own, own_reset = own_side(t, x, x_in, p)
+            lam0, own_vf, own_guard, own, own_reset, own_outputs = own_side(t, x, x_in, p)
             xp = modes.pad(x, d)
             memory = modes.enter(d, 0.0, modes.pad(x_in, d), p)[0]
             assert _close(memory[1], 0.0 if lam0 is None else lam0), name
@@ -78,6 +80,10 @@ def test_mode_table_equals_the_domains_pointwise(ground_checks):
             assert set(own) <= set(modes.failures)
             after = modes.reset(d, xp, p)
             assert _close(modes.unpad(after, (d + 1) % 5), own_reset), name
+            outputs = modes.own_outputs(d, modes.outputs(d, t, xp, memory, p))
+            assert set(outputs) == set(own_outputs), (name, set(outputs) ^ set(own_outputs))
+            for k, v in own_outputs.items():
+                assert np.shape(outputs[k]) == np.shape(v) and (np.size(v) == 0 or _close(outputs[k], v)), (name, k)
 
 
 def test_calling_the_table_for_another_domain_or_time_does_not_compile_it_again():

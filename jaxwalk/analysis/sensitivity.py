@@ -225,7 +225,8 @@ def samples(model: HybridModel, info, p, solver: Solver, n: int):
 
 def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
     """:func:`samples` on a mode table: one dense solve, ``vmap``-ed over the
-    step's domains, and the failure margins from the table's conditions."""
+    step's domains, and the failure margins and the outputs from the table's
+    conditions and outputs (each traced once, not once per domain)."""
     modes, first = model.modes, info.first
     idx = range(first, len(model.domains))
     ts = info.t_entry[:, None] + info.durations[:, None] * jnp.linspace(0.0, 1.0, n)[None, :]
@@ -234,17 +235,15 @@ def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
     dense = jax.vmap(lambda d, t0, x, t: sample_mode(modes, d, t0, x, t, p, solver))
     xs = dense(ds, info.t_entry, x0, ts)  # (k, n, 2N)
 
-    def margins(d, t0, x_in, t, x):
+    def at(d, t0, x_in, t, x):  # the failures' margins and the outputs
         memory = modes.enter(d, t0, x_in, p)[0]
-        return modes.conditions(d, t, x, memory, p)[1]
+        return modes.conditions(d, t, x, memory, p)[1], modes.outputs(d, t, x, memory, p)
 
-    fs = jax.vmap(jax.vmap(margins, (None, None, None, 0, 0)))(ds, info.t_entry, x0, ts, xs)  # (k, n, F)
+    fs, outs = jax.vmap(jax.vmap(at, (None, None, None, 0, 0)))(ds, info.t_entry, x0, ts, xs)  # (k, n, ...)
     out = {}
     for j, i in enumerate(idx):
         d = model.domains[i]
-        x = jax.vmap(lambda x_: modes.unpad(x_, i))(xs[j])
-        entry = d.entry(info.t_entry[j], info.x_entry[j], p)
-        o = jax.vmap(lambda t, x_: d.outputs(t, x_, entry, p))(ts[j], x)
+        o = modes.own_outputs(i, {k: v[j] for k, v in outs.items()})
         o.update({f"margin_{f}": fs[j, :, modes.failures.index(f)] for f, _ in d.failures})
         out[d.name] = (ts[j], o)
     return out

@@ -48,8 +48,14 @@ def softmin(x, tau):
     """A smooth minimum of the samples ``x`` ``(n,)`` at temperature ``tau`` (the
     units of ``x``): ``-tau log sum exp(-x / tau)``, within ``[min - tau log n,
     min]`` (at most ``min``: a constraint on it is conservative), differentiable
-    everywhere, where the exact minimum's gradient jumps between samples."""
-    return -tau * jax.nn.logsumexp(-jnp.ravel(x) / tau)
+    everywhere, where the exact minimum's gradient jumps between samples. Written
+    from the minimum ``m`` (``m - tau log sum exp(-(x - m) / tau)``, the sum at least
+    1), it is at most ``min`` in floating point too (``logsumexp`` rounded one ulp
+    above it); its derivative is the same softmax weights."""
+    x = jnp.ravel(x)
+    m = jax.lax.stop_gradient(jnp.min(x))
+    m = jnp.where(jnp.isfinite(m), m, 0.0)  # infinite samples: the sum's own limits
+    return m - tau * jnp.log(jnp.sum(jnp.exp(-(x - m) / tau)))
 
 
 def _level(p):

@@ -54,6 +54,17 @@ class Modes(eqx.Module):
         """The reset on the edge out of domain ``d``: padded state of ``d + 1``
         (of domain 0 for the last)."""
 
+    @abc.abstractmethod
+    def outputs(self, d, t, x: Array, memory: Array, p) -> dict:
+        """Domain ``d``'s outputs (those of :attr:`jaxwalk.hybrid.Domain.outputs`),
+        every domain's entries in every domain, with the same shapes in each (so
+        that they ``vmap`` over the domains)."""
+
+    @abc.abstractmethod
+    def own_outputs(self, d: int, out: dict) -> dict:
+        """Domain ``d``'s own outputs (``d`` static): the entries and shapes of its
+        :attr:`jaxwalk.hybrid.Domain.outputs`, from :meth:`outputs` ``out``."""
+
     @property
     def size(self) -> int:
         return max(self.dims)

@@ -752,6 +752,10 @@ def _spd_solve(K, b):
     return jnp.stack(x)
 
 
+_SWING_TOE = ("swing_toe_normal", "swing_toe_friction")
+_OWN = ("heel_normal", "virtual_heel") + _SWING_TOE  # outputs of some domains only
+
+
 def _traced(d, t):
     """The domain index and the time as arrays: through ``eqx.filter_jit`` a Python
     int or float would be static, and every new one would compile the table again."""
@@ -906,6 +910,45 @@ class Cycle(Modes):
 
     def reset(self, d, x, p):
         return self._reset(_traced(d, 0.0)[0], x, p)
+
+    def outputs(self, d, t, x, memory, p):
+        return self._outputs(*_traced(d, t), x, memory, p)
+
+    @eqx.filter_jit
+    def _outputs(self, d, t, x, memory, p):
+        # the domains' outputs (jaxwalk.hybrid.domain, _diagnostics), written once
+        T, u, qdd, lam = self._closed_loop(d, t, x, memory, p)
+        r, pts, qd = T["r"], T["pts"], T["qd"]
+        J, Jdqd, m = T["extras"]
+        masses = m[::2]
+        f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
+        toe, heel = lam[1:], lam[0]  # 0 where free
+        F = f.sum(0) - toe
+        moment = _cross(pts["masses"], f).sum() - _cross(pts["ns_toe"], toe)
+        rates = T["B"].T @ qd
+        v = (J @ qd).reshape(-1, 2)
+        f_final = T["Minvh"] - T["MinvB"] @ u  # the lambda law's multiplier at the input applied
+        virtual = r["lz_sel"] @ self._multipliers(T, (f_final[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
+        return {
+            "u": u, "lambda": lam, "power": u @ rates, "joint_power": u * rates,
+            "energy": 0.5 * jnp.sum(masses * jnp.sum(v**2, axis=-1)) + p.g * jnp.sum(masses * pts["masses"][:, 1]),
+            "stance_normal": F[1], "stance_friction": jnp.abs(F[0]) / F[1],
+            "stance_cop": moment / F[1] - pts["s_heel"][0],
+            "foot_flat": jnp.asarray([float(n in FLAT_FOOT) for n in ORDER])[d],
+            "sole_length": p.r_h + p.r_t, "friction_limit": p.mu, "point_normal": F[1] - heel,
+            "hip_height": pts["hip"][1], "swing_toe_height": pts["ns_toe"][1],
+            "swing_heel_height": pts["ns_heel"][1], "heel_normal": heel, "virtual_heel": virtual,
+            "swing_toe_normal": toe[1], "swing_toe_friction": jnp.abs(toe[0]) / toe[1],
+        }
+
+    def own_outputs(self, d: int, out):
+        name = ORDER[d]
+        inputs = np.asarray([("stance_ankle", "hip", "knee", "swing_ankle").index(j) for j in _JOINT_NAMES[name]])
+        held = np.asarray({"hl": [0], "ts": [1, 2], "tl": [1, 2]}.get(name, []), dtype=int)
+        own = {"hl": ("heel_normal",), "hs": ("virtual_heel",), "ts": _SWING_TOE, "tl": _SWING_TOE}.get(name, ())
+        mine = {k: v for k, v in out.items() if k not in _OWN or k in own}
+        return {**mine, "u": out["u"][..., inputs], "joint_power": out["joint_power"][..., inputs],
+                "lambda": out["lambda"][..., held]}
 
     @eqx.filter_jit
     def _reset(self, d, x, p):
