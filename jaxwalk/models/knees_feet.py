@@ -884,17 +884,22 @@ class Cycle(Modes):
     def _conditions_at(self, d, t, x, memory, p):
         return self._conditions(*self._closed_loop(d, t, x, memory, p), p)
 
+    @staticmethod
+    def _stance_reaction(T, qdd, lam, p):
+        """``(force (2,), moment about the origin, toe force (2,))``: the ground's on
+        the stance foot (as :func:`reactions`: all ground force less the held swing
+        toe's, 0 where it is free), from the point masses' momentum balance."""
+        J, Jdqd, m = T["extras"]
+        f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
+        toe = lam[1:]
+        return f.sum(0) - toe, _cross(T["pts"]["masses"], f).sum() - _cross(T["pts"]["ns_toe"], toe), toe
+
     def _conditions(self, T, u, qdd, lam, p):
         r, pts = T["r"], T["pts"]
         a = _angles_of(r["angles"], T["q"])
         knee = a[4] - a[3]
         guard = jnp.stack([knee, lam[0], pts["ns_heel"][1], pts["s_toe"][1], lam[2]]) @ r["guard_sel"]
-        # the stance foot's reaction (as reactions): all ground force less the toe's
-        J, Jdqd, m = T["extras"]
-        f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
-        toe = lam[1:]  # 0 where the toe is free
-        F = f.sum(0) - toe
-        Mst = _cross(pts["masses"], f).sum() - _cross(pts["ns_toe"], toe)
+        F, Mst, toe = self._stance_reaction(T, qdd, lam, p)
         heights = jnp.stack([pts["ns_toe"][1], pts["ns_heel"][1], pts["s_heel"][1]])
         held_toe = r["held"][2]
         values = jnp.stack([
@@ -909,7 +914,7 @@ class Cycle(Modes):
         return guard, jnp.where(r["failing"][: len(self.failures)], values, 1.0)
 
     def reset(self, d, x, p):
-        return self._reset(_traced(d, 0.0)[0], x, p)
+        return self._reset(jnp.asarray(d), x, p)
 
     def outputs(self, d, t, x, memory, p):
         return self._outputs(*_traced(d, t), x, memory, p)
@@ -919,12 +924,10 @@ class Cycle(Modes):
         # the domains' outputs (jaxwalk.hybrid.domain, _diagnostics), written once
         T, u, qdd, lam = self._closed_loop(d, t, x, memory, p)
         r, pts, qd = T["r"], T["pts"], T["qd"]
-        J, Jdqd, m = T["extras"]
+        J, _, m = T["extras"]
         masses = m[::2]
-        f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
-        toe, heel = lam[1:], lam[0]  # 0 where free
-        F = f.sum(0) - toe
-        moment = _cross(pts["masses"], f).sum() - _cross(pts["ns_toe"], toe)
+        F, moment, toe = self._stance_reaction(T, qdd, lam, p)
+        heel = lam[0]  # 0 where free
         rates = T["B"].T @ qd
         v = (J @ qd).reshape(-1, 2)
         f_final = T["Minvh"] - T["MinvB"] @ u  # the lambda law's multiplier at the input applied
@@ -943,8 +946,8 @@ class Cycle(Modes):
 
     def own_outputs(self, d: int, out):
         name = ORDER[d]
-        inputs = np.asarray([("stance_ankle", "hip", "knee", "swing_ankle").index(j) for j in _JOINT_NAMES[name]])
-        held = np.asarray({"hl": [0], "ts": [1, 2], "tl": [1, 2]}.get(name, []), dtype=int)
+        inputs = np.asarray([_JOINT_NAMES["kl"].index(j) for j in _JOINT_NAMES[name]])  # kl: every input
+        held = np.flatnonzero(_ROWS[name][3])  # the contact rows the domain holds: its multipliers
         own = {"hl": ("heel_normal",), "hs": ("virtual_heel",), "ts": _SWING_TOE, "tl": _SWING_TOE}.get(name, ())
         mine = {k: v for k, v in out.items() if k not in _OWN or k in own}
         return {**mine, "u": out["u"][..., inputs], "joint_power": out["joint_power"][..., inputs],
