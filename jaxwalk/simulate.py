@@ -437,6 +437,9 @@ def walk(model: HybridModel, z0: Array, p, solver: Solver, n_steps: int):
     return zs, infos
 
 
+SAMPLES = 128  # the sampling programs' width: n <= 128 samples are the first n of 128
+
+
 def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 60):
     """Dense samples of one step, re-integrated domain by domain to the recorded
     exit times.
@@ -446,20 +449,25 @@ def trajectory(model: HybridModel, info: StepInfo, p, solver: Solver, n: int = 6
 
     **Returns:** a list, one per domain that ran, of ``(i, ts (n,), xs (n, 2m),
     outputs)``: the domain's cycle index, times, states and its outputs (a dict of
-    ``(n, ...)`` arrays)."""
-    out = []
+    ``(n, ...)`` arrays). Up to :data:`SAMPLES` samples, one program serves every
+    ``n`` (the times end in copies of the last; the solver's steps do not depend on
+    where it saves), and on a mode table one program every domain."""
+    out, width = [], max(n, SAMPLES)
     for j, t0 in enumerate(info.t_entry):
         i = info.first + j
         domain, dur = model.domains[i], info.durations[j]
         if i > int(info.failed_domain) >= 0:
             break
         ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
+        wide = jnp.concatenate([ts, jnp.full(width - n, ts[-1])])
         if model.modes is None:
-            xs = sample_domain(domain, t0, info.x_entry[j], ts, p, solver)
+            xs = sample_domain(domain, t0, info.x_entry[j], wide, p, solver)
+            outs = sample_outputs(domain, t0, info.x_entry[j], wide, xs, p)
         else:  # one program for every domain
-            xs = sample_mode(model.modes, jnp.asarray(i), t0, model.modes.pad(info.x_entry[j], i), ts, p, solver)
-            xs = jax.vmap(lambda x: model.modes.unpad(x, i))(xs)
-        out.append((i, ts, xs, sample_outputs(domain, t0, info.x_entry[j], ts, xs, p)))
+            modes = model.modes
+            xs, outs = sample_mode_outputs(modes, jnp.asarray(i), t0, modes.pad(info.x_entry[j], i), wide, p, solver)
+            xs, outs = jax.vmap(lambda x: modes.unpad(x, i))(xs), modes.own_outputs(i, outs)
+        out.append((i, ts, xs[:n], {k: v[:n] for k, v in outs.items()}))
     return out
 
 
@@ -470,6 +478,16 @@ def sample_outputs(domain: Domain, t0, x0, ts, xs, p) -> dict:
     program per domain (eagerly, each of its operations would compile on its own)."""
     entry = domain.entry(t0, x0, p)
     return jax.vmap(lambda t, x: domain.outputs(t, x, entry, p))(ts, xs)
+
+
+@eqx.filter_jit
+def sample_mode_outputs(modes, d, t0, x0, ts, p, solver: Solver):
+    """:func:`sample_mode` and the table's outputs (:meth:`jaxwalk.hybrid.Modes.outputs`,
+    every domain's entries) at its samples: ``(xs (len(ts), 2n), outputs)``, one
+    program for every domain ``d`` (traced)."""
+    xs = sample_mode(modes, d, t0, x0, ts, p, solver)
+    memory = modes.enter(d, t0, x0, p)[0]
+    return xs, jax.vmap(lambda t, x: modes.outputs(d, t, x, memory, p))(ts, xs)
 
 
 @eqx.filter_jit

@@ -1,8 +1,12 @@
 """Shared, session-cached gaits (compiling a step map dominates test time)."""
 
 import atexit
+import collections
+import contextlib
 import functools
+import logging
 import os
+import re
 import shutil
 import tempfile
 
@@ -21,6 +25,7 @@ if "JAXWALK_CACHE" not in os.environ or os.environ.get("JAXWALK_TEST_CACHE_MADE"
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ["JAXWALK_CACHE"], os.environ["JAXWALK_TEST_CACHE_MADE"] = _cache, "1"
 
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import jaxwalk as jw  # noqa: E402
@@ -28,6 +33,27 @@ from jaxwalk import models  # noqa: E402
 from jaxwalk.analysis import find_gait  # noqa: E402
 
 TIGHT = jw.Solver(rtol=1e-12, atol=1e-13)
+
+
+@contextlib.contextmanager
+def counting_compiles():
+    """The programs compiled inside the block, as ``{function name: count}`` (from
+    ``jax.log_compiles``'s messages)."""
+    counts = collections.Counter()
+    handler = logging.Handler()
+
+    def emit(record):
+        m = re.match(r"Compiling jit\((\w+)\)", record.getMessage())
+        if m:
+            counts[m.group(1)] += 1
+
+    handler.emit = emit
+    logging.getLogger("jax").addHandler(handler)
+    try:
+        with jax.log_compiles():
+            yield counts
+    finally:
+        logging.getLogger("jax").removeHandler(handler)
 
 
 @functools.cache

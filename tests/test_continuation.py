@@ -57,19 +57,15 @@ def test_continuation_starting_beyond_the_gait_finds_it_and_follows_it_back(tmp_
     assert max(b.residuals) < 1e-10
 
 
-def test_a_branch_lost_next_to_a_multiplier_near_one_is_marked_as_a_fold():
+def _saddle_node():
     """A scalar map with a saddle-node: P(z) = z + mu - z^2 has fixed points
     z = +-sqrt(mu) for mu > 0 and none below; the stable one has multiplier
-    1 - 2 sqrt(mu) -> +1 at the fold mu = 0. Continuing from mu = 0.04 down to
-    -0.01 loses the branch at the fold and marks it."""
+    1 - 2 sqrt(mu) -> +1 at the fold mu = 0. ``(model, Params)``."""
     import equinox as eqx
     import jax.numpy as jnp
-    import numpy as np
 
-    from jaxwalk.analysis import continue_gait
     from jaxwalk.hybrid import Domain, HybridModel, Section
     from jaxwalk.params import param
-    from jaxwalk.simulate import Solver
 
     class Mu(eqx.Module):
         mu: float = param(0.04, "fold parameter", lo=-1.0, hi=1.0)
@@ -83,6 +79,19 @@ def test_a_branch_lost_next_to_a_multiplier_near_one_is_marked_as_a_fold():
                  reset=lambda x, p: x, max_duration=2.0)
     model = HybridModel("saddle_node", (dom,), Section(("x",), lambda z, p: jnp.stack([z[0], 0.0]),
                         lambda x, p: x[:1]), skeleton=None, advance=None)
+    return model, Mu
+
+
+def test_a_branch_lost_next_to_a_multiplier_near_one_is_marked_as_a_fold():
+    """Continuing the saddle-node from mu = 0.04 down to -0.01 loses the branch at
+    the fold and marks it."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxwalk.analysis import continue_gait
+    from jaxwalk.simulate import Solver
+
+    model, Mu = _saddle_node()
     b = continue_gait(model, jnp.array([0.2]), Mu(), Solver(), "mu", 0.04, -0.01, points=6, min_step=1e-4)
     assert b.values[0] == 0.04 and min(b.values) > -1e-12 and max(b.residuals) < 1e-10
     far = [(v, s[0]) for v, s in zip(b.values, b.states) if v > 0.005]
@@ -91,3 +100,38 @@ def test_a_branch_lost_next_to_a_multiplier_near_one_is_marked_as_a_fold():
     assert len(folds) == 1  # once: by the multiplier crossing +1, or where the branch is lost
     a, b_ = sorted(folds[0]["between"])
     assert -1e-3 < a <= 1e-12 and -1e-12 <= b_ < 0.011
+    # the corrector's stall rule changes no point of the branch, only its cost
+    free = continue_gait(model, jnp.array([0.2]), Mu(), Solver(), "mu", 0.04, -0.01, points=6, min_step=1e-4,
+                         stall=None)
+    assert free.values == b.values and free.end == b.end
+    np.testing.assert_array_equal(np.asarray(free.states), np.asarray(b.states))
+
+
+def test_newton_stops_where_it_stalls_but_not_at_a_singular_root():
+    """At the fold (mu = 0, dP/dz - I singular) Newton only halves its error each
+    iteration, and the stall rule (residual not halved in 6 iterations) lets it
+    converge; beyond the fold (mu = -0.01, no fixed point) Newton wanders, and the
+    rule stops it 6 iterations after the last halving instead of at max_iter."""
+    import jax.numpy as jnp
+
+    from jaxwalk.analysis import find_gait, gait_status
+    from jaxwalk.analysis.fixedpoint import stalled
+    from jaxwalk.simulate import Solver
+
+    model, Mu = _saddle_node()
+    # at the fold z halves (|F| = z^2 quarters) per iteration: Cauchy's step test
+    # (|dz| < 1e-12) holds after 38 iterations from z = 0.2, none of them stalled
+    at_fold = find_gait(model, jnp.array([0.2]), Mu(mu=jnp.asarray(0.0)), Solver(), 1e-10, 40, stall=6)
+    assert gait_status(at_fold, 1e-10) == "converged" and abs(float(at_fold.z[0])) < 1e-11
+    seen = []
+    beyond = find_gait(model, jnp.array([0.2]), Mu(mu=jnp.asarray(-0.01)), Solver(), 1e-10, 40,
+                       callback=lambda k, r, s: seen.append(r), stall=6)
+    last = max(k for k in range(len(seen)) if seen[k] <= 0.5 * min(seen[:k], default=float("inf")))
+    assert gait_status(beyond, 1e-10) == "not_converged" and int(beyond.iterations) == last + 6 < 10
+    free = find_gait(model, jnp.array([0.2]), Mu(mu=jnp.asarray(-0.01)), Solver(), 1e-10, 40)
+    assert int(free.iterations) == 40  # without the rule: every iteration of max_iter
+    # the rule itself: a residual that halves resets the count; one that does not, stops
+    assert stalled(1e-3, (2.1e-3, 0), 3, 6) == (False, (1e-3, 3))
+    assert stalled(1.5e-3, (2e-3, 0), 5, 6) == (False, (2e-3, 0))
+    assert stalled(1.5e-3, (2e-3, 0), 6, 6) == (True, (2e-3, 0))
+    assert stalled(1.5e-3, (2e-3, 0), 99, None) == (False, (2e-3, 0))

@@ -3,16 +3,14 @@ indexed by the domain) is the same hybrid system as its five domains: pointwise
 (with the same outputs), and through a whole step of the single-solve core
 against the unrolled one."""
 
-import collections
 import dataclasses
-import logging
-import re
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import counting_compiles
 
 import jaxwalk as jw
 from jaxwalk.models import knees_feet as kf
@@ -94,22 +92,13 @@ def test_calling_the_table_for_another_domain_or_time_does_not_compile_it_again(
     # a table no other test has compiled (the time limit is static; these functions
     # do not read it), so that each function compiles here exactly once
     modes, p = dataclasses.replace(kf.MODEL.modes, max_duration=2.5), kf.Params()
-    messages = []
-    handler = logging.Handler()
-    handler.emit = lambda record: messages.append(record.getMessage())
-    logging.getLogger("jax").addHandler(handler)
-    try:
-        with jax.log_compiles():
-            for d, name in enumerate(kf.ORDER):
-                xp = modes.pad(jnp.asarray(STATES[name]), d)
-                for t in (0.0, 0.25, 1.0, 5.0):
-                    memory = modes.enter(d, t, xp, p)[0]
-                    jax.block_until_ready((modes.vector_field(d, t + 0.01, xp, memory, p),
-                                           modes.conditions(d, t + 0.01, xp, memory, p), modes.reset(d, xp, p)))
-    finally:
-        logging.getLogger("jax").removeHandler(handler)
-    compiled = collections.Counter(re.match(r"Compiling jit\((\w+)\)", m).group(1)
-                                   for m in messages if m.startswith("Compiling jit("))
+    with counting_compiles() as compiled:
+        for d, name in enumerate(kf.ORDER):
+            xp = modes.pad(jnp.asarray(STATES[name]), d)
+            for t in (0.0, 0.25, 1.0, 5.0):
+                memory = modes.enter(d, t, xp, p)[0]
+                jax.block_until_ready((modes.vector_field(d, t + 0.01, xp, memory, p),
+                                       modes.conditions(d, t + 0.01, xp, memory, p), modes.reset(d, xp, p)))
     table = {k: n for k, n in compiled.items() if any(w in k for w in ("enter", "closed_loop", "conditions", "reset"))}
     assert table and max(table.values()) == 1, table
 

@@ -1,11 +1,12 @@
-"""The step map under jacfwd, grad and vmap; named failures instead of NaN."""
+"""The step map under jacfwd, grad and vmap; named failures instead of NaN; its
+dense samples."""
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import TIGHT, gait
+from conftest import TIGHT, counting_compiles, gait
 
 import jaxwalk as jw
 from jaxwalk.models import compass
@@ -148,3 +149,22 @@ def test_a_failure_whose_root_find_does_not_converge_is_still_named():
     guarded = Domain("d", ("q",), field, jump, ident, failures=(("fall", later),))
     g = jw.flow(guarded, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(g.status)] == "solver_failed"
+
+
+def test_any_number_of_samples_comes_from_one_program_and_equals_saving_at_just_those_times():
+    """``trajectory`` at 7 and at 30 samples per domain compiles its sampling
+    programs once (they save at 128 times, the last ones repeated), and its states
+    are those of a solve that saves at the 30 times alone, bit for bit: where a
+    solve saves does not move its steps."""
+    m, p, g = gait("compass")
+    _, info = jw.simulate.step_jit(m.MODEL, g.z, p, TIGHT)
+    with counting_compiles() as compiled:
+        jw.trajectory(m.MODEL, info, p, TIGHT, n=7)
+        ((i, ts, xs, outs),) = jw.trajectory(m.MODEL, info, p, TIGHT, n=30)
+    assert compiled["sample_domain"] <= 1 and compiled["sample_outputs"] <= 1, compiled
+    dom, t0, x0 = m.MODEL.domains[i], info.t_entry[0], info.x_entry[0]
+    alone = jw.simulate.sample_domain(dom, t0, x0, ts, p, TIGHT)
+    assert ts.shape == (30,) and np.array_equal(np.asarray(xs), np.asarray(alone))
+    direct = jw.simulate.sample_outputs(dom, t0, x0, ts, alone, p)
+    for k, v in direct.items():
+        np.testing.assert_allclose(np.asarray(outs[k]), np.asarray(v), rtol=1e-14, atol=1e-14, err_msg=k)

@@ -2,6 +2,11 @@
 
 From a converged gait at ``p[name] = start``, step the parameter towards ``stop``;
 predict the next fixed point by the secant of the last two, correct by Newton.
+The corrector gives up where its residual has not halved in ``stall`` iterations
+(:func:`~jaxwalk.analysis.fixedpoint.stalled`): from a predicted guess Newton
+converges at least that fast, even at a fold, and a corrector that wanders (up to
+``max_iter`` Jacobians) ends as not converged all the same. (The search for a
+first gait from the given guess, which predicts nothing, has all ``max_iter``.)
 A step whose Newton fails is halved (down to ``min_step``); when it still fails
 the branch ends there — in natural-parameter continuation that is where a fold
 is (the branch turns back) or the gait stops existing/walking. Bifurcations
@@ -47,7 +52,7 @@ def bifurcations_between(ev_a, ev_b) -> list[str]:
 
 def continue_gait(model, z0, p, solver, name: str, start: float, stop: float, points: int = 21,
                   tol: float = 1e-10, max_iter: int = 40, min_step: float | None = None,
-                  callback=None, fold_tol: float = 0.05) -> Branch:
+                  callback=None, fold_tol: float = 0.05, stall: int | None = 6) -> Branch:
     """Continue the gait from guess ``z0`` over ``name`` in ``[start, stop]``.
 
     ``points`` sets the nominal step ``h = (stop - start) / (points - 1)``. If there
@@ -60,8 +65,8 @@ def continue_gait(model, z0, p, solver, name: str, start: float, stop: float, po
     min_step = abs(nominal) / 64 if min_step is None else min_step
     at = lambda v: dataclasses.replace(p, **{name: jnp.asarray(v, float)})
 
-    def solve(v, guess):
-        g = find_gait(model, guess, at(v), solver, tol, max_iter)
+    def solve(v, guess, stall=None):
+        g = find_gait(model, guess, at(v), solver, tol, max_iter, stall=stall)
         return g, gait_status(g, tol) == "converged"
 
     found, v0, notes = None, start, []
@@ -87,7 +92,8 @@ def continue_gait(model, z0, p, solver, name: str, start: float, stop: float, po
     for target in ((start, stop) if v0 != start else (stop,)):
         if abs(target - v0) < 1e-15:
             continue
-        ends.append(_march(solve, points_, v0, found, target, abs(nominal), min_step, name, report))
+        corrector = lambda v, guess: solve(v, guess, stall)
+        ends.append(_march(corrector, points_, v0, found, target, abs(nominal), min_step, name, report))
     out = _assemble(branch, points_, start, stop)
     lost = [e for e, _ in ends if e != "reached"]
     out.end = "; ".join(lost) if lost else "reached"

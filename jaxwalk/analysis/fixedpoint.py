@@ -71,8 +71,20 @@ def usable(J, z1, z, status) -> bool:
     return status == OK and bool(np.all(np.isfinite(z1 - z)) and np.all(np.isfinite(J)))
 
 
+def stalled(residual: float, ref: tuple, k: int, stall: int | None) -> tuple:
+    """The stall rule: ``(stop, ref)``, where ``ref = (r, j)`` is the residual that later
+    iterates must halve and the iteration that set it. Near a root Newton squares
+    its error each iteration, and even at a fold (a double root, ``dP/dz - I``
+    singular) it halves the error and quarters the residual; an iteration whose
+    residual has not halved in ``stall`` iterations is not converging from its
+    guess (``stall=None``: never stop)."""
+    if residual <= 0.5 * ref[0]:
+        return False, (residual, k)
+    return stall is not None and k - ref[1] >= stall, ref
+
+
 def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10, max_iter: int = 40,
-           callback=None):
+           callback=None, stall: int | None = None):
     """Newton on ``F(z) = P(z) - z`` from the host, on the one compiled program
     :func:`linearise` (``(dP/dz, P(z), info)``) that also gives the eigenvalues: no
     Newton program of its own. The iteration and its stopping rule are
@@ -86,7 +98,7 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
     eps = tol * 1e-2
     z = np.asarray(z0, float)
     lin = linearise(model, jnp.asarray(z), p, solver)
-    previous = np.inf
+    previous, ref = np.inf, (np.inf, 0)
     for k in range(max_iter):
         J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
         residual = float(np.max(np.abs(z1 - z)))
@@ -96,6 +108,9 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
             z = np.asarray(z0, float)
             return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
         if at_floor(residual, previous, tol):
+            return jnp.asarray(z), k, lin
+        stop, ref = stalled(residual, ref, k, stall)
+        if stop:
             return jnp.asarray(z), k, lin
         previous = residual
         it = newton_step(z, J, z1, eps)
@@ -109,11 +124,11 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
 
 
 def find_gait(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
-              max_iter: int = 40, callback=None) -> Gait:
+              max_iter: int = 40, callback=None, stall: int | None = None) -> Gait:
     """Newton from ``z0`` (:func:`newton`). Never raises for a bad guess: read
     ``status``/``residual``."""
     solver = solver.replace(adjoint="forward")
-    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter, callback)
+    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter, callback, stall)
     residual = jnp.where(info.status == OK, jnp.max(jnp.abs(z1 - z)), jnp.inf)
     return Gait(z, residual, info.status, jnp.asarray(iters), J, info)
 
