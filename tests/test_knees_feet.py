@@ -616,3 +616,20 @@ def test_forward_mode_derivative_of_the_biped_step_map_matches_finite_difference
     err = float(jnp.max(jnp.abs(fd - dz1)))
     assert err < 1e-6, err
     assert float(jnp.max(jnp.abs(dz1))) > 0.1  # a derivative that is not trivially small
+
+
+def test_a_domains_vector_field_guard_and_failures_share_one_traced_closed_loop():
+    """hl's vector field, its guard (the heel's multiplier) and its failures (the
+    ground reactions) call one jitted closed loop: one sub-program in the traced
+    program, traced once, however many call sites there are (inlined, every call
+    site traced the mass matrix, the control and the constraint solve again)."""
+    dom = kf.MODEL.domains[INDEX["hl"]]
+    x = jnp.asarray([-1.5, 0.1, -0.3, -1.9, 0.5, 0.8, -1.0, -3.0])
+
+    def at(x):
+        entry = dom.entry(0.0, x, P)
+        return (dom.vector_field(0.1, x, entry, P), dom.guard(0.1, x, entry, P),
+                [f(0.1, x, entry, P) for _, f in dom.failures])
+
+    calls = [e for e in jax.make_jaxpr(at)(x).eqns if e.params.get("name") == "jitted"]
+    assert len(calls) >= 3 and len({id(e.params["jaxpr"]) for e in calls}) == 1, len(calls)

@@ -54,19 +54,35 @@ def split(x: Array) -> tuple[Array, Array]:
     return x[:n], x[n:]
 
 
+_SOLVES: dict = {}  # (id(mechanics), id(control)) -> (mechanics, control, solve)
+
+
 def closed_loop(mechanics: Mechanics, control=None) -> Callable:
     """``(t, x, entry, p) -> (dyn, u, qdd, lambda)``: a Lagrangian domain's
     equations of motion under its control (``None``: passive). The one place the
-    closed loop is solved; guards that are multipliers call it too."""
+    closed loop is solved; guards that are multipliers call it too.
 
-    def solve(t, x, entry, p):
-        q, qd = split(x)
-        dyn = mechanics.at(q, qd, p)
-        u = jnp.zeros(dyn.B.shape[1]) if control is None else control(t, dyn, entry, p)
-        qdd, lam = dyn.accelerations(u)
-        return dyn, u, qdd, lam
+    One jitted function per ``(mechanics, control)`` pair, whoever asks: the vector
+    field, the guard, the failures and the outputs of a domain call the same one,
+    so each transformation of a step traces it once, not at every call site (an
+    RK stage, an event condition, its root find ...). XLA inlines it (the zoo's
+    steps and Jacobians, and the biped's unrolled step, came out bitwise the same).
+    An eager call with ``p`` or ``entry`` holding Python floats compiles once per
+    value (they are static to ``eqx.filter_jit``); jaxwalk's are arrays."""
+    key = (id(mechanics), id(control))
+    if key not in _SOLVES:  # the pair is kept with it, so that its ids stay its own
 
-    return solve
+        @eqx.filter_jit
+        def jitted(t, x, entry, p):
+            q, qd = split(x)
+            dyn = mechanics.at(q, qd, p)
+            u = jnp.zeros(dyn.B.shape[1]) if control is None else control(t, dyn, entry, p)
+            qdd, lam = dyn.accelerations(u)
+            return dyn, u, qdd, lam
+
+        # t as an array: a Python float would be static, one compile per time
+        _SOLVES[key] = (mechanics, control, lambda t, x, entry, p: jitted(jnp.asarray(t, float), x, entry, p))
+    return _SOLVES[key][2]
 
 
 def mechanical(
