@@ -147,6 +147,25 @@ def compilation_cache():
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
+def fewer_malloc_arenas() -> bool:
+    """Two glibc malloc arenas instead of up to eight per core (``mallopt``, as
+    ``MALLOC_ARENA_MAX=2`` would): XLA compiles on several threads, each with an
+    arena of its own, which a big compile leaves fragmented and resident.
+    ``jaxwalk optimize configs/optimize_robust.toml`` to its first iteration: peak
+    RSS 4.55 -> 3.79 GiB in the same time; but many smaller compiles ran ~10 %
+    slower (two test files, run in both orders: +10 %, +8 %), so only ``optimize`` asks for it
+    (:func:`console`). A ``MALLOC_ARENA_MAX`` of the user's is kept; without glibc
+    nothing changes. **Returns:** whether it was set."""
+    if "MALLOC_ARENA_MAX" in os.environ or not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        return ctypes.CDLL("libc.so.6").mallopt(-8, 2) == 1  # M_ARENA_MAX; 1 on success
+    except (OSError, AttributeError):
+        return False
+
+
 class Interrupted(BaseException):
     """SIGTERM, raised where Python next runs (like Ctrl-C's KeyboardInterrupt)."""
 
@@ -183,5 +202,13 @@ def main(argv=None) -> int:
         return 1
 
 
+def console() -> int:
+    """The ``jaxwalk`` executable: :func:`main`, with :func:`fewer_malloc_arenas`
+    for ``optimize`` (set before JAX starts its threads)."""
+    if sys.argv[1:2] == ["optimize"]:
+        fewer_malloc_arenas()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

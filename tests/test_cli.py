@@ -69,3 +69,17 @@ def test_a_start_inside_the_cycle_approaches_the_section_first(tmp_path):
     z1 = jw.simulate.step_jit(kneed.MODEL, z, p, cfg.solver)[0]
     np.testing.assert_allclose([first["state"][c] for c in s["coordinates"]], z1, atol=1e-12)
     assert s["steps_completed"] == 1 and len(s["steps"]) == 2 and s["initial_state"] is None
+
+
+def test_optimize_asks_glibc_for_two_malloc_arenas_unless_the_user_chose(monkeypatch):
+    """(XLA's compile threads each fragment an arena of their own: the optimize
+    command's peak RSS fell from 4.55 to 3.79 GiB with two.) mallopt answers 1 when
+    it took the setting; a MALLOC_ARENA_MAX of the user's is left alone."""
+    import sys
+
+    from jaxwalk.cli import fewer_malloc_arenas
+
+    monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
+    assert fewer_malloc_arenas() is sys.platform.startswith("linux")
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "8")
+    assert fewer_malloc_arenas() is False
