@@ -89,10 +89,10 @@ def continue_gait(model, z0, p, solver, name: str, start: float, stop: float, po
 
     report()
     ends = []
+    corrector = lambda v, guess: solve(v, guess, stall)  # from a predicted guess
     for target in ((start, stop) if v0 != start else (stop,)):
         if abs(target - v0) < 1e-15:
             continue
-        corrector = lambda v, guess: solve(v, guess, stall)
         ends.append(_march(corrector, points_, v0, found, target, abs(nominal), min_step, name, report))
     out = _assemble(branch, points_, start, stop)
     lost = [e for e, _ in ends if e != "reached"]
