@@ -63,7 +63,8 @@ def _built(name: str, options: tuple):
     """The model ``name`` built with structural ``options`` (cached: a rebuilt model
     has new functions, which would recompile every solve)."""
     module = models.get(name)
-    return module.build(**dict(options)) if options else module.MODEL
+    with models.eagerly():  # built eagerly even when first asked for inside a trace
+        return module.build(**dict(options)) if options else module.MODEL
 
 
 @dataclass(frozen=True)

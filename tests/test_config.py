@@ -153,3 +153,25 @@ def test_the_checked_method_names_are_the_integrators():
     from jaxwalk.simulate import METHODS
 
     assert set(METHOD_NAMES) == set(METHODS)
+
+
+def test_a_model_first_built_inside_a_users_jit_is_built_eagerly():
+    """``cfg.model`` first touched inside ``jax.jit`` (a fresh process: the biped's
+    module and its ground-checks build run inside the trace) gives the model, not a
+    TracerArrayConversionError from its mode table's constants."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    script = (
+        "import jax\n"
+        "from jaxwalk.config import from_dict, read\n"
+        "for sets in ((), ('options.ground_checks=true',)):\n"
+        "    cfg = from_dict(read('configs/paper.toml', sets))\n"
+        "    y = float(jax.jit(lambda x: x + len(cfg.model.modes.dims))(1.0))  # the first touch\n"
+        "    print(cfg.model.name, y)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=root)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["knees_feet", "6.0", "knees_feet_ground", "6.0"]

@@ -10,11 +10,13 @@ the model instead; ``python -m jaxwalk.models`` rewrites the file and
 a test checks it is current.
 """
 
+import contextlib
 import functools
 import hashlib
 import importlib
 import inspect
 import json
+import sys
 from pathlib import Path
 
 NAMES = ("compass", "kneed", "simplest", "knees_feet")
@@ -34,13 +36,22 @@ def get(name: str):
         return _from_file(str(Path(name).resolve()))
     if name not in NAMES:
         raise _unknown(name)
-    return importlib.import_module(f"{__name__}.{name}")
+    with eagerly():
+        return importlib.import_module(f"{__name__}.{name}")
+
+
+def eagerly():
+    """A model module computes constants with JAX when it is imported (its mode
+    table, its guess). A model first asked for inside a trace (e.g. ``cfg.model``
+    inside a user's ``jax.jit``) would stage them into that trace and leak them:
+    compute them eagerly. Without JAX loaded no trace can be running."""
+    jax = sys.modules.get("jax")
+    return contextlib.nullcontext() if jax is None else jax.ensure_compile_time_eval()
 
 
 @functools.cache
 def _from_file(path: str):
     import importlib.util
-    import sys
 
     f = Path(path)
     if not f.is_file():
@@ -50,7 +61,8 @@ def _from_file(path: str):
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     try:
-        spec.loader.exec_module(module)
+        with eagerly():
+            spec.loader.exec_module(module)
     except Exception as e:  # the user's model: one line, where and what
         del sys.modules[name]
         raise ValueError(f"model file {path!r} fails to import: {type(e).__name__}: {e}") from None
