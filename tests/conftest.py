@@ -26,6 +26,7 @@ if "JAXWALK_CACHE" not in os.environ or os.environ.get("JAXWALK_TEST_CACHE_MADE"
     os.environ["JAXWALK_CACHE"], os.environ["JAXWALK_TEST_CACHE_MADE"] = _cache, "1"
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import jaxwalk as jw  # noqa: E402
@@ -33,6 +34,18 @@ from jaxwalk import models  # noqa: E402
 from jaxwalk.analysis import find_gait  # noqa: E402
 
 TIGHT = jw.Solver(rtol=1e-12, atol=1e-13)
+
+# Which tests share a pytest-xdist worker (``--dist loadgroup``, pyproject.toml): each
+# file is a group of its own (its module fixtures and compiled programs are shared by
+# its tests), but the files on the biped's mode table are one group: they compile the
+# same step map, Jacobian and closed-loop programs (15-35 s each), once per worker. The
+# largest group is scheduled first.
+GROUPS = {"test_paper_gait.py": "biped", "test_knees_feet.py": "biped", "test_modes.py": "biped"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(GROUPS.get(item.path.name, item.path.name)))
 
 
 @contextlib.contextmanager

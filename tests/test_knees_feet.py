@@ -27,7 +27,7 @@ from jaxwalk.hybrid.domain import split
 from jaxwalk.mechanics import Lagrangian
 from jaxwalk.models import knees_feet as kf
 from jaxwalk.params import replace
-from jaxwalk.simulate import flow_mode
+from jaxwalk.simulate import flow_mode, step_jit
 from jaxwalk.status import OK, name
 
 P = kf.Params()
@@ -45,9 +45,8 @@ def _kl_flow(x0, p):
     return jw.flow(kf.MODEL.domains[INDEX["kl"]], 0.0, x0, p, SOLVER)
 
 
-@eqx.filter_jit
-def _step(z, p):
-    return jw.step(kf.MODEL, z, p, SOLVER)
+def _step(z, p):  # the step program `walk` compiles (tests/test_paper_gait.py runs on the same worker)
+    return step_jit(kf.MODEL, z, p, SOLVER)
 
 
 @eqx.filter_jit
@@ -608,8 +607,11 @@ def test_forward_mode_derivative_of_the_biped_step_map_matches_finite_difference
     p = kf.Params(gamma=0.065)
     z = jnp.array([0.0828, -0.372, -1.9396, 1.1198, -0.1993, -9.4115, -9.3927])
     v = jnp.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.2, 0.6])
-    f = jax.jit(jw.step_map(kf.MODEL, p, solver))
-    z1, dz1 = jax.jit(lambda z, v: jax.jvp(f, (z,), (v,)))(z, v)
+    # one program: the step map's values for the differences are the primal outputs
+    # of its jvp (a second program for the step alone would double the compile)
+    jvp = jax.jit(lambda z, v: jax.jvp(jw.step_map(kf.MODEL, p, solver), (z,), (v,)))
+    f = lambda z_: jvp(z_, v)[0]
+    z1, dz1 = jvp(z, v)
     h = 1e-4
     fd = (-f(z + 2 * h * v) + 8 * f(z + h * v) - 8 * f(z - h * v) + f(z - 2 * h * v)) / (12 * h)
     assert float(jnp.max(jnp.abs(z1 - z))) < 0.05  # near the fixed point
