@@ -166,6 +166,32 @@ def fewer_malloc_arenas() -> bool:
         return False
 
 
+ELEMENTAL = "--xla_cpu_use_fusion_emitters=false"
+
+
+def elemental_emitter() -> bool:
+    """Ask XLA's CPU compiler for its elemental emitter, not its fusion emitters
+    (``ELEMENTAL`` added to ``XLA_FLAGS``; read when XLA's CPU backend starts). The
+    same programs, emitted differently; answers move by rounding only. It does
+    less work but on fewer threads: on one core a program compiles 1.6-2.5x faster
+    in about half the memory, on two about as fast (README, Performance). Only
+    ``optimize`` (:func:`console`: peak RSS 3.91 -> 3.13 GB, 325 -> 345 s to its
+    first iteration) and the tests (one worker per core) ask for it. A setting of
+    the user's own is kept, and only on jaxlib 0.10.2, where it was measured: XLA
+    aborts on a flag it does not know. **Returns:** whether it was set."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    try:
+        ours = version("jaxlib") == "0.10.2"
+    except PackageNotFoundError:
+        ours = False
+    if "xla_cpu_use_fusion_emitters" in flags or not ours:
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} {ELEMENTAL}".strip()
+    return True
+
+
 class Interrupted(BaseException):
     """SIGTERM, raised where Python next runs (like Ctrl-C's KeyboardInterrupt)."""
 
@@ -204,9 +230,10 @@ def main(argv=None) -> int:
 
 def console() -> int:
     """The ``jaxwalk`` executable: :func:`main`, with :func:`fewer_malloc_arenas`
-    for ``optimize`` (set before JAX starts its threads)."""
+    and :func:`elemental_emitter` for ``optimize`` (set before JAX starts)."""
     if sys.argv[1:2] == ["optimize"]:
         fewer_malloc_arenas()
+        elemental_emitter()
     return main()
 
 

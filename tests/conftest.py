@@ -25,6 +25,13 @@ if "JAXWALK_CACHE" not in os.environ or os.environ.get("JAXWALK_TEST_CACHE_MADE"
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ["JAXWALK_CACHE"], os.environ["JAXWALK_TEST_CACHE_MADE"] = _cache, "1"
 
+# Each test worker has about one core (-n 2 on two): there XLA's elemental emitter
+# compiles 1.6-2.5x faster than its fusion emitters (jaxwalk.cli.elemental_emitter;
+# answers move by rounding only). Set before JAX starts its backend.
+from jaxwalk.cli import elemental_emitter  # noqa: E402  (imports no JAX)
+
+elemental_emitter()
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -38,8 +45,8 @@ TIGHT = jw.Solver(rtol=1e-12, atol=1e-13)
 # Which tests share a pytest-xdist worker (``--dist loadgroup``, pyproject.toml): each
 # file is a group of its own (its module fixtures and compiled programs are shared by
 # its tests), but the files on the biped's mode table are one group: they compile the
-# same step map, Jacobian and closed-loop programs (15-35 s each), once per worker. The
-# largest group is scheduled first.
+# same step map and the table's closed-loop programs (2-16 s each), once for all of
+# them. xdist starts the group with the most tests (this one) first.
 GROUPS = {"test_paper_gait.py": "biped", "test_knees_feet.py": "biped", "test_modes.py": "biped"}
 
 

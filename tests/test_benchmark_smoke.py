@@ -61,3 +61,17 @@ def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
     # the design program holds the step map more than once (Newton, the IFT, the
     # quantities' Jacobian), and is counted whole
     assert rows[1]["stablehlo_lines"] > 2 * rows[0]["stablehlo_lines"] > 0
+
+
+def test_the_emitters_benchmark_runs_each_xla_setting_in_a_process_of_its_own(tmp_path):
+    spec = importlib.util.spec_from_file_location(
+        "bench_programs", ROOT / "experiments" / "benchmarks" / "programs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rows = mod.main(["--emitters", "--models", "simplest", "--programs", "step", "--no-compile"])
+    assert set(rows) == {"fusion", "elemental"}
+    # the emitter acts after lowering: the same program, line for line
+    (a,), (b,) = rows["fusion"], rows["elemental"]
+    assert a["stablehlo_lines"] == b["stablehlo_lines"] > 0
+    # each process ran with its own setting: importing jaxwalk keeps a user's
+    assert a["xla_flags"] == mod.EMITTERS["fusion"] and b["xla_flags"] == mod.EMITTERS["elemental"]

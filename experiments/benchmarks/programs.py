@@ -11,6 +11,13 @@ domains (``modes=None``: one solve per domain), in the same process.
     python experiments/benchmarks/programs.py --no-compile     # sizes and trace only
     python experiments/benchmarks/programs.py --models --design configs/optimize_robust.toml  # design only
 
+``--emitters`` runs the same measurements twice, each in a fresh process (XLA reads
+``XLA_FLAGS`` when it starts): with XLA's fusion emitters (its default) and with its
+elemental emitter (``--xla_cpu_use_fusion_emitters=false``, which the tests and
+``jaxwalk optimize`` ask for), and prints the ratios::
+
+    taskset -c 0 python experiments/benchmarks/programs.py --emitters --models compass knees_feet --no-baseline
+
 ``--design CONFIG ...`` adds, for each optimize config, its design program
 (``jaxwalk.design.jet``: Newton, the implicit function theorem and every gait
 quantity with its derivative in the tuned parameters, as one iteration of
@@ -19,8 +26,13 @@ quantity with its derivative in the tuned parameters, as one iteration of
 
 import argparse
 import json
+import os
 import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -105,7 +117,8 @@ def run(names, compile_=True, programs=("step", "jacfwd"), baseline=True) -> lis
             variants.append(("domains", eqx.tree_at(lambda m: m.modes, model, None)))
         for label, mdl in variants:
             for what in programs:
-                row = {"model": name, "core": label, **measure(mdl, p, z, solver, what, compile_)}
+                row = {"model": name, "core": label, **measure(mdl, p, z, solver, what, compile_),
+                       "xla_flags": os.environ.get("XLA_FLAGS", "")}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     for r in rows:
@@ -119,7 +132,31 @@ def run(names, compile_=True, programs=("step", "jacfwd"), baseline=True) -> lis
     return rows
 
 
+EMITTERS = {"fusion": "--xla_cpu_use_fusion_emitters=true", "elemental": "--xla_cpu_use_fusion_emitters=false"}
+
+
+def emitters(argv: list[str]) -> dict:
+    """``{setting: rows}``: the measurements of ``argv`` in one fresh process per
+    setting of ``EMITTERS``, then the ratios fusion / elemental printed."""
+    rows = {}
+    for label, flag in EMITTERS.items():
+        kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "xla_cpu_use_fusion_emitters" not in f]
+        env = {**os.environ, "XLA_FLAGS": " ".join(kept + [flag])}
+        with tempfile.TemporaryDirectory() as d:
+            out = Path(d) / "rows.json"
+            print(f"== {label} ({flag})", flush=True)
+            subprocess.run([sys.executable, __file__, *argv, "--json", str(out)], env=env, check=True)
+            rows[label] = json.loads(out.read_text())
+    for a, b in zip(rows["fusion"], rows["elemental"]):
+        ratio = {k: round(a[k] / b[k], 2) for k in ("compile_s", "first_run_s", "run_s") if a.get(k) and b.get(k)}
+        print(f"{a['model']} {a.get('core', '')} {a['program']}: fusion / elemental = {json.dumps(ratio)}")
+    return rows
+
+
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--emitters" in argv:
+        return emitters([a for a in argv if a != "--emitters"])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="*", default=["knees_feet"])
     ap.add_argument("--no-compile", action="store_true")
@@ -127,6 +164,7 @@ def main(argv=None):
     ap.add_argument("--programs", nargs="+", default=["step", "jacfwd"])
     ap.add_argument("--design", nargs="*", default=[], metavar="CONFIG", help="optimize configs")
     ap.add_argument("--json", help="write the rows here")
+    ap.add_argument("--emitters", action="store_true", help="both XLA emitters, one process each, and the ratios")
     a = ap.parse_args(argv)
     rows = run(a.models, not a.no_compile, tuple(a.programs), not a.no_baseline) if a.models else []
     for path in a.design:
