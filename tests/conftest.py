@@ -33,8 +33,8 @@ from jaxwalk.cli import elemental_emitter  # noqa: E402  (imports no JAX)
 elemental_emitter()
 
 import jax  # noqa: E402
-import pytest  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
 
 import jaxwalk as jw  # noqa: E402
 from jaxwalk import models  # noqa: E402
