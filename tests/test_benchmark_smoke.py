@@ -48,11 +48,17 @@ def test_scipy_and_batched_jax_step_maps_agree(tp):
     assert float(line.split(": ")[1]) == pytest.approx(ratio, abs=0.05)
 
 
-def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
+def _programs():
+    """experiments/benchmarks/programs.py as a module."""
     spec = importlib.util.spec_from_file_location(
         "bench_programs", ROOT / "experiments" / "benchmarks" / "programs.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
+    mod = _programs()
     cfg = tmp_path / "design.toml"
     cfg.write_text('model = "simplest"\n[optimize]\ntune = { slope = [0.005, 0.012] }\n'
                    'objective = [{ quantity = "spectral_radius" }]\nspectral_derivative = "central"\n')
@@ -63,11 +69,8 @@ def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
     assert rows[1]["stablehlo_lines"] > 2 * rows[0]["stablehlo_lines"] > 0
 
 
-def test_the_emitters_benchmark_runs_each_xla_setting_in_a_process_of_its_own(tmp_path):
-    spec = importlib.util.spec_from_file_location(
-        "bench_programs", ROOT / "experiments" / "benchmarks" / "programs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_the_emitters_benchmark_runs_each_xla_setting_in_a_process_of_its_own():
+    mod = _programs()
     rows = mod.main(["--emitters", "--models", "simplest", "--programs", "step", "--no-compile"])
     assert set(rows) == {"fusion", "elemental"}
     # the emitter acts after lowering: the same program, line for line

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 
 import jaxwalk as jw
 from jaxwalk import models
+from jaxwalk.cli import ELEMENTAL
 
 BIPED_SOLVER = jw.Solver(rtol=1e-8, atol=1e-10)  # the basin's settings
 
@@ -132,7 +133,7 @@ def run(names, compile_=True, programs=("step", "jacfwd"), baseline=True) -> lis
     return rows
 
 
-EMITTERS = {"fusion": "--xla_cpu_use_fusion_emitters=true", "elemental": "--xla_cpu_use_fusion_emitters=false"}
+EMITTERS = {"fusion": "--xla_cpu_use_fusion_emitters=true", "elemental": ELEMENTAL}
 
 
 def emitters(argv: list[str]) -> dict:
@@ -155,8 +156,6 @@ def emitters(argv: list[str]) -> dict:
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
-    if "--emitters" in argv:
-        return emitters([a for a in argv if a != "--emitters"])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="*", default=["knees_feet"])
     ap.add_argument("--no-compile", action="store_true")
@@ -166,6 +165,8 @@ def main(argv=None):
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--emitters", action="store_true", help="both XLA emitters, one process each, and the ratios")
     a = ap.parse_args(argv)
+    if a.emitters:
+        return emitters([x for x in argv if x != "--emitters"])
     rows = run(a.models, not a.no_compile, tuple(a.programs), not a.no_baseline) if a.models else []
     for path in a.design:
         rows.append(measure_design(path, not a.no_compile))
