@@ -31,6 +31,7 @@ from collections.abc import Callable
 import equinox as eqx
 import jax.numpy as jnp
 
+from . import linalg
 from .hybrid.constraints import constraint_terms, multiplier
 from .hybrid.domain import Entry
 from .mechanics import Lagrangian
@@ -64,7 +65,7 @@ class ControlledSymmetries(AbstractLaw):
     def __call__(self, t, dyn, entry, p):
         gamma = _gain(p, self.gamma)
         dN = dyn.N - self.lagrangian.gravity(dyn.q + gamma, p)
-        return jnp.linalg.solve(dyn.B, dN)
+        return linalg.solve(dyn.B, dN)
 
 
 class PartialControlledSymmetries(AbstractLaw):
@@ -91,7 +92,7 @@ class PartialControlledSymmetries(AbstractLaw):
         shift = jnp.zeros_like(dyn.q).at[c].set(gamma)
         dN = (dyn.N - self.lagrangian.gravity(dyn.q + shift, p))[c]
         Ba = dyn.B[c][:, i]
-        return jnp.zeros(dyn.B.shape[1]).at[i].set(jnp.linalg.solve(Ba, dN))
+        return jnp.zeros(dyn.B.shape[1]).at[i].set(linalg.solve(Ba, dN))
 
 
 class SpringDamper(AbstractLaw):

@@ -84,3 +84,11 @@ def gait(name: str, start: tuple | None = None, **overrides):
     p = m.Params(**overrides)
     z0 = jnp.array(start or [m.GUESS[c] for c in m.MODEL.section.coordinates])
     return m, p, find_gait(m.MODEL, z0, p, TIGHT)
+
+
+def compass_field_hlo() -> str:
+    """The compass's vector field lowered for one state, StableHLO in lower case."""
+    module = models.get("compass")
+    d, x, p = module.MODEL.domains[0], jnp.asarray([0.3, -0.3, -1.0, -1.5]), module.Params()
+    entry = d.entry(jnp.asarray(0.0), x, p)
+    return jax.jit(lambda x: d.vector_field(0.0, x, entry, p)).lower(x).as_text().lower()

@@ -74,7 +74,9 @@ def test_margin_state_derivatives_are_central_differences_of_the_stepped_margins
     # every sample of the fall margin, each domain's entry left out; its least is the quantity
     assert m.shape == (40,) and np.all(np.asarray(owner) == 0)
     least = quantities(M, g.z, p, TIGHT, ("margin_fall",))[0]["margin_fall"]
-    assert float(jnp.min(m)) == float(least)
+    # the same samples from two programs: equal but for how XLA fuses each (a
+    # multiply-add contracted in one and not the other moves the last bit)
+    assert float(jnp.min(m)) == pytest.approx(float(least), rel=4 * np.finfo(float).eps, abs=0)
     # h = 1e-5 rad (rad/s): truncation ~h^2 m^(3) ~1e-10, solver noise (rtol 1e-12) / h ~1e-7
     h = 1e-5
     fd = np.stack([(ing(g.z.at[i].add(h))[1] - ing(g.z.at[i].add(-h))[1]) / (2 * h)

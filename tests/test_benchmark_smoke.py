@@ -1,29 +1,38 @@
 """Smoke test of experiments/benchmarks/throughput.py on the compass gait: its SciPy
 step map (solve_ivp + terminal events + resets) agrees with jaxwalk's batched one,
-failures included, and the ratio line has the advertised format."""
+failures included, and the ratio line has the advertised format; programs.py and
+profile.py measure what they say (programs, XLA settings, the solves' baseline)."""
 
 import importlib.util
 import re
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxwalk as jw
+from jaxwalk import linalg
 from jaxwalk.status import CODE, OK
+
+from conftest import compass_field_hlo
 
 pytest.importorskip("scipy")
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def tp():
-    spec = importlib.util.spec_from_file_location(
-        "bench_throughput", ROOT / "experiments" / "benchmarks" / "throughput.py")
+def _bench(name):
+    """experiments/benchmarks/<name>.py as a module."""
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "experiments" / "benchmarks" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+@pytest.fixture(scope="module")
+def tp():
+    return _bench("throughput")
 
 
 def test_scipy_and_batched_jax_step_maps_agree(tp):
@@ -48,17 +57,8 @@ def test_scipy_and_batched_jax_step_maps_agree(tp):
     assert float(line.split(": ")[1]) == pytest.approx(ratio, abs=0.05)
 
 
-def _programs():
-    """experiments/benchmarks/programs.py as a module."""
-    spec = importlib.util.spec_from_file_location(
-        "bench_programs", ROOT / "experiments" / "benchmarks" / "programs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
-    mod = _programs()
+    mod = _bench("programs")
     cfg = tmp_path / "design.toml"
     cfg.write_text('model = "simplest"\n[optimize]\ntune = { slope = [0.005, 0.012] }\n'
                    'objective = [{ quantity = "spectral_radius" }]\nspectral_derivative = "central"\n')
@@ -70,7 +70,7 @@ def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
 
 
 def test_the_emitters_benchmark_runs_each_xla_setting_in_a_process_of_its_own():
-    mod = _programs()
+    mod = _bench("programs")
     rows = mod.main(["--emitters", "--models", "simplest", "--programs", "step", "--no-compile"])
     assert set(rows) == {"fusion", "elemental"}
     # the emitter acts after lowering: the same program, line for line
@@ -78,3 +78,18 @@ def test_the_emitters_benchmark_runs_each_xla_setting_in_a_process_of_its_own():
     assert a["stablehlo_lines"] == b["stablehlo_lines"] > 0
     # each process ran with its own setting: importing jaxwalk keeps a user's
     assert a["xla_flags"] == mod.EMITTERS["fusion"] and b["xla_flags"] == mod.EMITTERS["elemental"]
+
+
+def test_the_profile_benchmarks_baseline_is_lapack_and_the_shipped_solves_come_back():
+    """Inside ``lapack_solves`` the compass vector field is traced anew with LAPACK's
+    solves (the closed loop's jitted trace is not reused), outside with the shipped
+    ones again."""
+    mod = _bench("profile")
+    shipped = linalg.spd_solve, linalg.solve
+    assert "lapack" not in compass_field_hlo()
+    with mod.lapack_solves():
+        assert "lapack" in compass_field_hlo()
+    assert (linalg.spd_solve, linalg.solve) == shipped
+    assert "lapack" not in compass_field_hlo()
+    mb = mod.solve_microbench(n=4, k=10)
+    assert min(mb["lapack_us"], mb["unrolled_us"], mb["cholesky_us"], mb["none_us"]) > 0

@@ -18,9 +18,9 @@ For each batch size N (states z* + 0.01 N(0, 1), tsit5, rtol 1e-10, atol 1e-12):
    steps, every lane the same length: the while loop's floor;
 5. per-iteration cost of the loop at N = 1 (overhead of executing the loop body
    op by op) and HLO size of the step;
-6. each of these again with ``jnp.linalg.solve`` replaced, in jaxwalk's mechanics,
-   control and impact modules, by an unrolled elimination (:func:`small_solve`),
-   and a micro-benchmark of 1000 batched 2x2 solves both ways.
+6. each of these as shipped (the small solves written out, ``jaxwalk.linalg``) and
+   with ``jnp.linalg.solve`` in their place (:func:`lapack_solves`, the core before
+   them), and a micro-benchmark of 1000 batched 2x2 solves each way.
 
 Pinned to one core like throughput.py (``--cores all`` not to).
 """
@@ -51,6 +51,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import throughput as tp  # noqa: E402
 
 import jaxwalk as jw  # noqa: E402
+from jaxwalk import linalg  # noqa: E402
 
 
 def best(fn, *args, repeats=3):
@@ -67,65 +68,30 @@ def hlo_stats(compiled) -> dict:
     return {"instructions": total, "while_loops": whiles, "fusion_calls": fusions, "chars": len(text)}
 
 
-def small_solve(A, b):
-    """``A^-1 b`` by Gaussian elimination with partial pivoting, unrolled over the
-    (static, small) size: plain elementwise ops that vectorise across a vmapped
-    batch, where ``jnp.linalg.solve`` lowers to LAPACK getrf/trsm calls made one
-    small matrix at a time."""
-    n = A.shape[-1]
-    vec = b.ndim == 1
-    M = jnp.concatenate([A, b[:, None] if vec else b], axis=1)
-    rows = jnp.arange(n)
-    for k in range(n - 1):
-        piv = jnp.argmax(jnp.where(rows >= k, jnp.abs(M[:, k]), -1.0))
-        rk, rp = M[k], M[piv]
-        M = jnp.where((rows == k)[:, None], rp[None], jnp.where((rows == piv)[:, None], rk[None], M))
-        M = M - jnp.where(rows > k, M[:, k] / M[k, k], 0.0)[:, None] * M[k][None]
-    X = [None] * n
-    for k in reversed(range(n)):
-        r = M[k, n:]
-        for j in range(k + 1, n):
-            r = r - M[k, j] * X[j]
-        X[k] = r / M[k, k]
-    X = jnp.stack(X)
-    return X[:, 0] if vec else X
-
-
-class _Linalg:
-    solve = staticmethod(small_solve)
-
-    def __getattr__(self, k):
-        return getattr(jnp.linalg, k)
-
-
-class _Jnp:
-    linalg = _Linalg()
-
-    def __getattr__(self, k):
-        return getattr(jnp, k)
-
-
 @contextlib.contextmanager
-def unrolled_solves():
-    """jaxwalk's mechanics, control and impact modules with ``small_solve`` in place
-    of ``jnp.linalg.solve`` (read at trace time: jit anew inside the block)."""
-    import jaxwalk.control as K
-    import jaxwalk.hybrid.constraints as C
-    import jaxwalk.hybrid.impact as I
-
-    saved = C.jnp, K.jnp, I.jnp
-    C.jnp = K.jnp = I.jnp = _Jnp()
+def lapack_solves():
+    """jaxwalk's small solves (``jaxwalk.linalg``) replaced by ``jnp.linalg.solve``,
+    LAPACK getrf/trsm per matrix on CPU: the core before the solves were written out.
+    They are read at trace time, and a domain's closed loop is one jitted function
+    traced once (``hybrid.closed_loop``): JAX's caches are cleared on the way in and
+    out, or one variant would run the other's traces."""
+    saved = linalg.spd_solve, linalg.solve
+    jax.clear_caches()
+    linalg.spd_solve = linalg.solve = jnp.linalg.solve
     try:
         yield
     finally:
-        C.jnp, K.jnp, I.jnp = saved
+        linalg.spd_solve, linalg.solve = saved
+        jax.clear_caches()
 
 
 def solve_microbench(n: int = 1000, k: int = 2000) -> dict:
     """A batch of ``n`` 2x2 solves, ``k`` dependent ones in a ``fori_loop``:
     ``jnp.linalg.solve`` (LAPACK getrf + trsm per matrix on CPU) against
-    :func:`small_solve` and against doing nothing; us per batched solve."""
-    A = jax.random.normal(jax.random.PRNGKey(0), (n, 2, 2)) + 3 * jnp.eye(2)
+    ``jaxwalk.linalg.solve`` and ``spd_solve`` (written out) and against doing
+    nothing; us per batched solve."""
+    X = jax.random.normal(jax.random.PRNGKey(0), (n, 2, 2))
+    A = jnp.einsum("nij,nkj->nik", X, X) + 3 * jnp.eye(2)  # symmetric positive definite
     b = jnp.ones((n, 2))
 
     def per_call(f):
@@ -136,7 +102,8 @@ def solve_microbench(n: int = 1000, k: int = 2000) -> dict:
 
     return {"n": n,
             "lapack_us": per_call(lambda A, y: jnp.linalg.solve(A, y[..., None])[..., 0]),
-            "unrolled_us": per_call(jax.vmap(small_solve)),
+            "unrolled_us": per_call(jax.vmap(linalg.solve)),
+            "cholesky_us": per_call(jax.vmap(linalg.spd_solve)),
             "none_us": per_call(lambda A, y: y)}
 
 
@@ -204,18 +171,19 @@ def main(argv=None):
     model, p, z = tp.compass_setup(solver, z=tp.COMPASS_Z)
     mb = solve_microbench()
     print(f"{mb['n']} 2x2 solves (vmapped, in a fori_loop): jnp.linalg.solve {mb['lapack_us']:.1f} us, "
-          f"unrolled {mb['unrolled_us']:.1f} us, loop alone {mb['none_us']:.1f} us", flush=True)
+          f"jaxwalk.linalg.solve {mb['unrolled_us']:.1f} us, spd_solve {mb['cholesky_us']:.1f} us, "
+          f"loop alone {mb['none_us']:.1f} us", flush=True)
     out = {"solve_microbench": mb}
     for n in args.ns:
-        a = profile_one(model, p, solver, z, n)
-        report(a, "jnp.linalg.solve (as shipped)")
-        with unrolled_solves():
-            b = profile_one(model, p, solver, z, n)
-        report(b, "unrolled small solves")
+        with lapack_solves():
+            a = profile_one(model, p, solver, z, n)
+        report(a, "jnp.linalg.solve (before)")
+        b = profile_one(model, p, solver, z, n)
+        report(b, "written-out solves (as shipped)")
         diff = float(np.max(np.abs(a.pop("_z1") - b.pop("_z1"))))
-        print(f"    unrolled / shipped: x{a['step_s'] / b['step_s']:.2f} faster, "
+        print(f"    shipped / before: x{a['step_s'] / b['step_s']:.2f} faster, "
               f"max |z' difference| {diff:.1e}", flush=True)
-        out[n] = {"shipped": a, "unrolled": b, "speedup": a["step_s"] / b["step_s"], "max_diff": diff}
+        out[n] = {"lapack": a, "shipped": b, "speedup": a["step_s"] / b["step_s"], "max_diff": diff}
     if args.json:
         args.json.write_text(json.dumps({str(k): v for k, v in out.items()}, indent=1))
     return out

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from .. import linalg
 from ..mechanics import Lagrangian, point_velocity_derivative
 
 
@@ -41,15 +42,15 @@ class Manipulator(eqx.Module):
         """``(qdd, lambda)`` under input ``u`` with the constraints held (eq. 8)."""
         lam = self.multiplier(u)
         rhs = self.B @ u - self.h + self.A.T @ lam
-        return jnp.linalg.solve(self.M, rhs), lam
+        return linalg.spd_solve(self.M, rhs), lam
 
 
 def multiplier(M: Array, f: Array, A: Array, a: Array) -> Array:
     """``(A M^-1 A^T)^-1 (A M^-1 f - a)`` for generalised force ``f = h - B u``."""
     if A.shape[0] == 0:
         return jnp.zeros((0,), M.dtype)
-    MinvAT = jnp.linalg.solve(M, A.T)
-    return jnp.linalg.solve(A @ MinvAT, MinvAT.T @ f - a)
+    MinvAT = linalg.spd_solve(M, A.T)
+    return linalg.spd_solve(A @ MinvAT, MinvAT.T @ f - a)
 
 
 class Mechanics(eqx.Module):

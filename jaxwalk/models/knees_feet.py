@@ -85,6 +85,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import linalg
 from ..control import (
     Control,
     ControlledSymmetries,
@@ -732,26 +733,6 @@ def _flat_or_zero(i):
     return jnp.where(i == -1, -HALF_PI, 0.0)
 
 
-def _spd_solve(K, b):
-    """``K^-1 b`` for a small symmetric positive definite ``K`` ``(n, n)`` (and ``b``
-    ``(n, k)``) by a Cholesky factorisation unrolled into elementwise operations:
-    on a CPU the tiny LAPACK calls of ``jnp.linalg.solve`` cost more than the arithmetic."""
-    n = K.shape[0]
-    L = [[None] * n for _ in range(n)]
-    for j in range(n):
-        d = K[j, j] - sum(L[j][k] ** 2 for k in range(j))
-        L[j][j] = jnp.sqrt(d)
-        for i in range(j + 1, n):
-            L[i][j] = (K[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
-    y = []
-    for i in range(n):
-        y.append((b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
-    return jnp.stack(x)
-
-
 _SWING_TOE = ("swing_toe_normal", "swing_toe_friction")
 _OWN = ("heel_normal", "virtual_heel") + _SWING_TOE  # outputs of some domains only
 
@@ -806,7 +787,7 @@ class Cycle(Modes):
         M = M + jnp.diag(jnp.where(r["active"], 0.0, 1.0))
         h = Cqd + N
         A, a, B = J[14:], Jdqd[14:], r["B"]
-        Minv = _spd_solve(M, jnp.concatenate([A.T, h[:, None], B], axis=1))  # one solve
+        Minv = linalg.spd_solve(M, jnp.concatenate([A.T, h[:, None], B], axis=1))  # one solve
         # the base laws, summed in the order of CONTROLS: spring-damper at both
         # ankles, (partial) controlled symmetries (B's block is constant: its
         # inverse is in the table), scuffing prevention
@@ -832,7 +813,7 @@ class Cycle(Modes):
         w = jnp.where(rows, 1.0, 0.0)
         G = w[:, None] * (T["A"] @ T["MinvAT"]) * w[None, :] + jnp.diag(1.0 - w)
         rhs = w[:, None] * (T["A"] @ f - T["a"][:, None] * use_a[None, :])
-        return _spd_solve(G, rhs)
+        return linalg.spd_solve(G, rhs)
 
     @eqx.filter_jit
     def _closed_loop(self, d, t, x, memory, p):
