@@ -4,6 +4,7 @@ failures included, and the ratio line has the advertised format; programs.py and
 profile.py measure what they say (programs, XLA settings, the solves' baseline)."""
 
 import importlib.util
+import json
 import re
 from pathlib import Path
 
@@ -55,6 +56,15 @@ def test_scipy_and_batched_jax_step_maps_agree(tp):
     line = tp.ratio_line(ratio)
     assert re.fullmatch(r"ratio_vs_scipy: \d+\.\d", line), line
     assert float(line.split(": ")[1]) == pytest.approx(ratio, abs=0.05)
+
+
+def test_throughputs_batch_option_runs_one_configs_batched_step_map_alone(tp, tmp_path):
+    out = tp.main(["--batch", str(ROOT / "configs" / "simplest.toml"), "--batch-ns", "1", "3",
+                   "--json", str(tmp_path / "b.json")])
+    rows = out["batch"]
+    assert rows["config"].endswith("simplest.toml") and set(rows) == {"config", "1", "3"}
+    assert rows["3"]["n"] == 3 and rows["3"]["statuses"] == {"ok": 3} and rows["3"]["steps_per_s"] > 0
+    assert json.loads((tmp_path / "b.json").read_text())["batch"]["3"]["n"] == 3
 
 
 def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):

@@ -551,6 +551,22 @@ def run_throughput(label, model, p, solver, z, ns, scale, n_scipy, results, chun
     return ratios[n_big]
 
 
+def batch_only(path: Path, ns, scale: float) -> dict:
+    """``--batch CONFIG``: that config's batched step map alone (its model, params,
+    solver and ``[initial]``, e.g. ``configs/basin_paper.toml``, the basin's biped at
+    rtol 1e-8) at each N, states ``z* + scale N(0, 1)``: ms per lane-step (one step map
+    of one state), no SciPy. Returns ``{N: jax_throughput's numbers}``."""
+    cfg = config.load(path)
+    model, p, solver, z = cfg.model, cfg.params, cfg.solver, cfg.initial
+    log(f"\n== {path}: batched JAX step map, jit(vmap(step)), {solver.method} rtol {solver.rtol:g} "
+        f"atol {solver.atol:g}, states z* + {scale:g} N(0, 1)")
+    out = {}
+    for n in ns:
+        out[n] = r = jax_throughput(model, p, solver, perturbed(z, n, scale), repeats=3 if n <= 100 else 1)
+        log(_jax_line(f"N = {n:6d}", r) + f"; {1e3 / r['steps_per_s']:.2f} ms per lane-step")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="compass only, fewer tolerances (< 5 min)")
@@ -573,7 +589,18 @@ def main(argv=None):
     ap.add_argument("--biped-n-scipy", type=int, default=2)
     ap.add_argument("--chunk", type=int, default=1000,
                     help="also run the largest N as lax.map over chunks of this size (0: don't)")
+    ap.add_argument("--batch", type=Path, metavar="CONFIG",
+                    help="only CONFIG's batched step map at --batch-ns (its solver, params, [initial]): "
+                         "ms per lane-step, e.g. configs/basin_paper.toml")
+    ap.add_argument("--batch-ns", type=int, nargs="+", default=[1, 100, 1000])
+    ap.add_argument("--batch-scale", type=float, default=1e-3, help="perturbation size of --batch")
     args = ap.parse_args(argv)
+    if args.batch:
+        rows = batch_only(args.batch, args.batch_ns, args.batch_scale)
+        results = {"batch": {"config": str(args.batch), **{str(n): _strip(r) for n, r in rows.items()}}}
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=1, default=str))
+        return results
     t_start = time.perf_counter()
     solver = jw.Solver(method=args.method, rtol=args.rtol, atol=args.atol)
     info = {
