@@ -67,6 +67,16 @@ def test_throughputs_batch_option_runs_one_configs_batched_step_map_alone(tp, tm
     assert json.loads((tmp_path / "b.json").read_text())["batch"]["3"]["n"] == 3
 
 
+def test_throughputs_solvers_option_compares_methods_on_one_configs_gait(tp):
+    out = tp.main(["--solvers", str(ROOT / "configs" / "simplest.toml"), "--solver-runs", "tsit5:1e-6", "dopri8:1e-6"])
+    runs = out["solvers"]["runs"]
+    assert [(r["method"], r["rtol"]) for r in runs] == [("tsit5", 1e-6), ("dopri8", 1e-6)]
+    # against dopri8 at 1e-13, a 1e-6 solve is off by more than rounding and less than its tolerance allows
+    assert all(1e-14 < r["error"] < 1e-4 for r in runs), runs
+    with pytest.raises(SystemExit):
+        tp.main(["--solvers", "x.toml", "--solver-runs", "euler:1e-3"])
+
+
 def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
     mod = _bench("programs")
     cfg = tmp_path / "design.toml"

@@ -567,6 +567,25 @@ def batch_only(path: Path, ns, scale: float) -> dict:
     return out
 
 
+def solvers_only(path: Path, runs, scale: float) -> dict:
+    """``--solvers CONFIG``: (f) on that config's model, params and ``[initial]`` (its
+    own solver is not used): the error of ``P(z)`` at z* and one state ``z* + scale
+    N(0, 1)`` against dopri8 at rtol = atol = 1e-13, and the time of one step, for each
+    ``(method, rtol)`` of ``runs`` (atol = rtol / 100)."""
+    cfg = config.load(path)
+    log(f"\n== {path}: explicit and implicit solvers, error of P(z) against dopri8 rtol 1e-13")
+    return solver_comparison(cfg.model, cfg.params, perturbed(cfg.initial, 2, scale), runs,
+                             refs=(("dopri8", 1e-13, 1e-13),))
+
+
+def _run(text: str) -> tuple[str, float]:
+    method, _, rtol = text.partition(":")
+    if method not in jw.simulate.METHODS or not rtol:
+        raise argparse.ArgumentTypeError(f"expected METHOD:RTOL with METHOD one of {sorted(jw.simulate.METHODS)}, "
+                                         f"got {text!r}")
+    return method, float(rtol)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="compass only, fewer tolerances (< 5 min)")
@@ -594,7 +613,17 @@ def main(argv=None):
                          "ms per lane-step, e.g. configs/basin_paper.toml")
     ap.add_argument("--batch-ns", type=int, nargs="+", default=[1, 100, 1000])
     ap.add_argument("--batch-scale", type=float, default=1e-3, help="perturbation size of --batch")
+    ap.add_argument("--solvers", type=Path, metavar="CONFIG",
+                    help="only (f), the solvers at equal accuracy, on CONFIG's gait (--solver-runs)")
+    ap.add_argument("--solver-runs", type=_run, nargs="+", metavar="METHOD:RTOL",
+                    default=[("tsit5", 1e-8), ("tsit5", 1e-9), ("dopri8", 1e-7), ("dopri8", 1e-8), ("dopri8", 1e-9)])
     args = ap.parse_args(argv)
+    if args.solvers:
+        results = {"solvers": {"config": str(args.solvers),
+                               **_strip(solvers_only(args.solvers, args.solver_runs, args.batch_scale))}}
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=1, default=str))
+        return results
     if args.batch:
         rows = batch_only(args.batch, args.batch_ns, args.batch_scale)
         results = {"batch": {"config": str(args.batch), **{str(n): _strip(r) for n, r in rows.items()}}}
