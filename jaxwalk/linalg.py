@@ -5,10 +5,11 @@ evaluation of the vector field: the mass matrix ``M`` (``n <= 6``), the contact
 rows' ``A M^-1 A^T`` (``c <= 3``), a control law's square block of ``B``. On a
 CPU, ``jnp.linalg.solve`` lowers to LAPACK calls (``getrf``, ``trsm``) that a
 ``vmap`` makes once per lane, and for matrices this small each call costs more
-than its arithmetic: 1000 batched 2x2 solves took 207 us that way and 6.4 us
-written out (``experiments/benchmarks/profile.py``). Written out, a solve is a
-few dozen elementwise operations that XLA fuses and vectorises across the lanes,
-and that ``jvp``/``jacfwd`` differentiate like any other.
+than its arithmetic: 1000 batched 2x2 solves took 304-491 us that way, 8-12 us
+written out and 1.9-2.6 us as a Cholesky solve (``experiments/benchmarks/profile.py``,
+2026-12-19). Written out, a solve is a few dozen elementwise operations that XLA
+fuses and vectorises across the lanes, and that ``jvp``/``jacfwd`` differentiate
+like any other.
 
 Use them for systems of up to about 8 unknowns; the program grows as ``n^3``.
 The plastic impact (``hybrid.impact``, once per domain rather than at every stage)

@@ -612,24 +612,18 @@ def main(argv=None):
                     help="only CONFIG's batched step map at --batch-ns (its solver, params, [initial]): "
                          "ms per lane-step, e.g. configs/basin_paper.toml")
     ap.add_argument("--batch-ns", type=int, nargs="+", default=[1, 100, 1000])
-    ap.add_argument("--batch-scale", type=float, default=1e-3, help="perturbation size of --batch")
+    ap.add_argument("--batch-scale", type=float, default=1e-3, help="perturbation size of --batch and --solvers")
     ap.add_argument("--solvers", type=Path, metavar="CONFIG",
                     help="only (f), the solvers at equal accuracy, on CONFIG's gait (--solver-runs)")
     ap.add_argument("--solver-runs", type=_run, nargs="+", metavar="METHOD:RTOL",
                     default=[("tsit5", 1e-8), ("tsit5", 1e-9), ("dopri8", 1e-7), ("dopri8", 1e-8), ("dopri8", 1e-9)])
     args = ap.parse_args(argv)
     if args.solvers:
-        results = {"solvers": {"config": str(args.solvers),
-                               **_strip(solvers_only(args.solvers, args.solver_runs, args.batch_scale))}}
-        if args.json:
-            args.json.write_text(json.dumps(results, indent=1, default=str))
-        return results
+        return _written({"solvers": {"config": str(args.solvers),
+                                     **solvers_only(args.solvers, args.solver_runs, args.batch_scale)}}, args.json)
     if args.batch:
         rows = batch_only(args.batch, args.batch_ns, args.batch_scale)
-        results = {"batch": {"config": str(args.batch), **{str(n): _strip(r) for n, r in rows.items()}}}
-        if args.json:
-            args.json.write_text(json.dumps(results, indent=1, default=str))
-        return results
+        return _written({"batch": {"config": str(args.batch), **{str(n): r for n, r in rows.items()}}}, args.json)
     t_start = time.perf_counter()
     solver = jw.Solver(method=args.method, rtol=args.rtol, atol=args.atol)
     info = {
@@ -695,11 +689,18 @@ def main(argv=None):
     results["wall_s"] = time.perf_counter() - t_start
     results["ratio_vs_scipy"] = ratio
     log(f"total wall time {results['wall_s']:.0f} s; load average now {os.getloadavg()[0]:.2f}")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(_strip(results), indent=1, default=str))
-        log(f"numbers written to {args.json}")
+    _written(results, args.json)
     log(ratio_line(ratio))
+    return results
+
+
+def _written(results: dict, path: Path | None) -> dict:
+    """``results`` without its private arrays, written as JSON to ``path`` (if any)."""
+    results = _strip(results)
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(results, indent=1, default=str))
+        log(f"numbers written to {path}")
     return results
 
 
