@@ -140,7 +140,10 @@ r = run_batch(compass.MODEL, d["zs"], compass.Params(), jw.Solver(rtol=1e-12, at
               d["z_star"], 1e-4, chunk=20, batch={BATCH})
 np.savez({str(tmp_path / 'out.npz')!r}, **{{f: getattr(r, f) for f in {FIELDS!r}}})
 """
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    # the same XLA settings as this process (conftest asks for the elemental emitter;
+    # the fusion emitters round differently), with two host devices
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2".strip()
+    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
     subprocess.run([sys.executable, "-c", script], check=True, env=env, cwd=ROOT, timeout=300)
     two = np.load(tmp_path / "out.npz")
     for f in FIELDS:
