@@ -147,6 +147,24 @@ def _armed(f, i: int, sign: float, arm_time: float):
     return cond
 
 
+def _root_derivative_only(cond):
+    """A guard's event condition ``cond(t, y, args)`` as diffrax calls it:
+    positionally, ``(t, y, args)``, at the start and after each step, where only its
+    sign is read, and by keyword in the root find, whose implicit derivative is the
+    event time's. A positional call carries no derivative, so a ``jacfwd`` of the
+    step holds no tangent of those checks (the biped's 36,720 -> 34,104 lines); the
+    root find's is kept. Were diffrax to call its root find positionally too, the
+    event time would lose its derivative and the tests of ``jacfwd`` against finite
+    differences would fail (tests/test_stepmap.py pins the convention)."""
+
+    def wrapped(*pos, **kwargs):
+        if pos:
+            return cond(*jax.lax.stop_gradient(pos[:3]))
+        return cond(kwargs["t"], kwargs["y"], kwargs["args"])
+
+    return wrapped
+
+
 def _fired(cond):
     """A failure's boolean event: its armed condition at or below zero."""
     return lambda t, y, args, **kwargs: cond(t, y, args) <= 0.0
@@ -195,7 +213,7 @@ def flow(domain: Domain, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     # t. A positive constant changes neither the event time nor its derivative.
     scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.stack(at_entry))))
     scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
-    conds = (_armed(fns[0], 0, -1.0, solver.arm_time),) + tuple(
+    conds = (_root_derivative_only(_armed(fns[0], 0, -1.0, solver.arm_time)),) + tuple(
         _fired(_armed(f, i, +1.0, solver.arm_time)) for i, f in enumerate(fns) if i > 0
     )
     event = dfx.Event(
@@ -301,7 +319,7 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     # scaled by max(1, |value at entry|) (see flow)
     scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.concatenate([g0[None], f0]))))
     scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
-    event = dfx.Event((_mode_guard, _mode_failures),
+    event = dfx.Event((_root_derivative_only(_mode_guard), _mode_failures),
                       root_finder=_root_finder(solver),
                       direction=(False, False))
     args = (modes, d, memory, p, scales, t0, solver.arm_time)
