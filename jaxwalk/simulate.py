@@ -148,14 +148,13 @@ def _armed(f, i: int, sign: float, arm_time: float):
 
 
 def _root_derivative_only(cond):
-    """A guard's event condition ``cond(t, y, args)`` as diffrax calls it:
+    """A guard's event condition ``cond(t, y, args, root)`` as diffrax calls it:
     positionally, ``(t, y, args)``, at the start and after each step, where only its
     sign is read, and by keyword in the root find, whose implicit derivative is the
-    event time's. A positional call carries no derivative, so a ``jacfwd`` of the
-    step holds no tangent of those checks (the biped's 36,720 -> 34,104 lines); the
-    root find's is kept (``root`` tells ``cond`` which it is). Were diffrax to call its root find positionally too, the
-    event time would lose its derivative and the tests of ``jacfwd`` against finite
-    differences would fail (tests/test_stepmap.py pins the convention)."""
+    event time's. A positional call carries no derivative (``root=False``), so a
+    ``jacfwd`` of the step holds no tangent of those checks; the root find's is kept
+    (``root=True``). Were diffrax to call its root find positionally too, the event
+    time would lose its derivative: tests/test_stepmap.py pins the convention."""
 
     def wrapped(*pos, **kwargs):
         if pos:
@@ -274,26 +273,29 @@ def _arm(g, f, t, args):
     return g / scales[0] - ramp, f / scales[1:] + ramp
 
 
-def _together(g, f):
-    """``(g, f)`` unchanged, each made to depend on the other (a select between two
-    equal values, which XLA folds away). JAX prunes a jitted function to the outputs
-    that each call site uses, one copy of it per pattern: with the guard and the
-    failures read together wherever no derivative is taken (the checks at the start
-    and after each step, and the end's), those evaluations are one copy of the
-    closed loop, not three (the biped's ``step`` 12,996 -> 11,171 lines)."""
+def _read(modes, d, t, x, memory, p, derivative: bool):
+    """Domain ``d``'s ``(guard, failures)`` at ``(t, x)``. Without ``derivative`` (the
+    checks at the start and after each step, and the statuses at the end): of
+    stop-gradient inputs, and each made to depend on the other by a select between
+    two equal values (which XLA folds away). JAX prunes a jitted function to the
+    outputs each call site uses, one copy per pattern: read together, those
+    evaluations are one copy of the closed loop, not three (the biped's ``step``
+    12,996 -> 11,171 lines)."""
+    if derivative:
+        return modes.conditions(d, t, x, memory, p)
+    g, f = modes.conditions(d, *jax.lax.stop_gradient((t, x, memory, p)))
     return jnp.where(jnp.isfinite(jnp.sum(f)), g, g), jnp.where(jnp.isfinite(g), f, f)
 
 
-def _mode_armed(t, y, args, together=True):
+def _mode_armed(t, y, args, derivative: bool):
     modes, d, memory, p = args[:4]
-    g, f = modes.conditions(d, t, y, memory, p)
-    return _arm(*(_together(g, f) if together else (g, f)), t, args)
+    return _arm(*_read(modes, d, t, y, memory, p, derivative), t, args)
 
 
 def _mode_guard(t, y, args, root: bool = True, **kwargs):
-    """The guard's event condition, in seconds of ramp (see :func:`_armed`); read
-    with the failures (:func:`_together`) where it is not the root find's."""
-    return args[-1] * _mode_armed(t, y, args, together=not root)[0]
+    """The guard's event condition, in seconds of ramp (see :func:`_armed`); with a
+    derivative in the root find only."""
+    return args[-1] * _mode_armed(t, y, args, derivative=root)[0]
 
 
 def _mode_failures(t, y, args, **kwargs):
@@ -301,7 +303,7 @@ def _mode_failures(t, y, args, **kwargs):
     boolean condition for all of them (which one, the caller finds at the end).
     Apart from the guard, whose arming starts it at or below zero: inside the
     minimum that would hide a failure crossing in the first step."""
-    return jnp.min(_mode_armed(*jax.lax.stop_gradient((t, y, args)))[1]) <= 0.0
+    return jnp.min(_mode_armed(t, y, args, derivative=False)[1]) <= 0.0
 
 
 def _mode_term(t, x, args):
@@ -338,7 +340,7 @@ def flow_mode(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     sol = _solve(dfx.ODETerm(_mode_term), t0, t1, x0, args, solver, dfx.SaveAt(t1=True), event,
                  _mode_norm(modes, d))
     t, x = sol.ts[-1], sol.ys[-1]
-    g, f = _together(*modes.conditions(d, *jax.lax.stop_gradient((t, x, memory, p))))  # for statuses
+    g, f = _read(modes, d, t, x, memory, p, derivative=False)  # for statuses
     which = jnp.argmin(_arm(g, f, t, args)[1])  # the failure that crossed
     named = jnp.asarray(CODE["solver_failed"])
     for i in reversed(range(len(names))):

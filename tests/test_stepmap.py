@@ -64,25 +64,25 @@ def test_grad_with_reverse_adjoint_equals_jacfwd_in_state_and_parameters():
 
 
 def test_diffrax_calls_event_conditions_positionally_to_check_steps_and_by_keyword_to_find_roots():
-    """jaxwalk.simulate._mode_guard drops the derivative of a positional call (the
-    checks at the start and after each step, where only the sign is used) and keeps
-    a keyword call's (the root find, whose implicit derivative is the event time's).
-    Here on y' = -y from y0 to y = 1/2, with the same rule: t* = log(2 y0), dt*/dy0 = 1/y0."""
+    """jaxwalk.simulate._root_derivative_only drops the derivative of a positional
+    call (the checks at the start and after each step, where only the sign is used)
+    and keeps a keyword call's (the root find, whose implicit derivative is the
+    event time's). Here on y' = -y from y0 to y = 1/2: t* = log(2 y0), dt*/dy0 = 1/y0."""
     import diffrax as dfx
     import optimistix as optx
 
     calls = []
 
-    def cond(*pos, **kw):
-        calls.append("positional" if pos else "keyword")
-        t, y = pos[:2] if pos else (kw["t"], kw["y"])
-        y = jax.lax.stop_gradient(y) if pos else y
+    def guard(t, y, args, root):
+        calls.append("keyword" if root else "positional")
         return y[0] - 0.5
 
     def t_event(y0):
         sol = dfx.diffeqsolve(dfx.ODETerm(lambda t, y, a: -y), dfx.Tsit5(), 0.0, 5.0, 0.1, y0[None],
                               stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-12),
-                              event=dfx.Event(cond, root_finder=optx.Newton(1e-12, 1e-12)), adjoint=dfx.ForwardMode())
+                              event=dfx.Event(jw.simulate._root_derivative_only(guard),
+                                              root_finder=optx.Newton(1e-12, 1e-12)),
+                              adjoint=dfx.ForwardMode())
         return sol.ts[-1]
 
     t, dt = jax.jvp(t_event, (jnp.asarray(1.5),), (jnp.asarray(1.0),))
