@@ -137,14 +137,18 @@ def parser() -> argparse.ArgumentParser:
 def compilation_cache():
     """Keep every compiled program on disk, however fast it compiled (a run has
     a hundred small ones besides the step map): ``$JAXWALK_CACHE`` (default
-    ``~/.cache/jaxwalk/xla``; empty: off)."""
+    ``~/.cache/jaxwalk/xla``; empty: off); and the largest programs' executables
+    with their traces in its ``programs`` folder (:mod:`jaxwalk.executables`)."""
     import jax
+
+    from . import executables
 
     path = os.environ.get("JAXWALK_CACHE", str(Path.home() / ".cache" / "jaxwalk" / "xla"))
     if path and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+        executables.enable(Path(path) / "programs")
 
 
 def fewer_malloc_arenas() -> bool:

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import optax
 
 from .analysis.fixedpoint import linearise
+from .executables import program
 from .analysis.sensitivity import SECOND_ORDER, basin_ingredients, basin_radius, failures, known_quantities, fixed_point, quantities
 from .params import replace
 from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
@@ -81,7 +82,7 @@ def _at(p0, names, lo, hi, u):
     return replace(p0, **{k: x[i] for i, k in enumerate(names)})
 
 
-@eqx.filter_jit
+@program
 def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, second=("spectral_radius",),
         basin=None) -> Evaluation:
     """Newton from ``z0`` at the tuned parameters ``names = lo + u (hi - lo)``, then
@@ -112,7 +113,7 @@ def jet(model, names: tuple, p0, lo, hi, u, z0, solver, tol, samples, second=("s
     return Evaluation(q, dq, z, dz, residual, extra["status"], extra.get("eigenvalues"))
 
 
-_ingredients = eqx.filter_jit(basin_ingredients)
+_ingredients = program(basin_ingredients)
 
 
 def _central(model, prob, p0, u, ev, solver, second, basin, h=1e-4):

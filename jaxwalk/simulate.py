@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array
 
+from .executables import program
 from .hybrid.domain import Domain, Entry
 from .hybrid.graph import HybridModel
 from .status import CODE, OK
@@ -445,7 +446,7 @@ def approach(model: HybridModel, first: int, x: Array, p, solver: Solver):
     return jnp.where(info.status == OK, z, jnp.zeros_like(z)), info
 
 
-step_jit = eqx.filter_jit(step)
+step_jit = program(step)
 
 
 def step_map(model: HybridModel, p, solver: Solver):

@@ -15,6 +15,7 @@ import numpy as np
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
+from ..executables import program
 from ..simulate import Solver, StepInfo, step
 from ..status import OK, name
 
@@ -28,7 +29,7 @@ class Gait(eqx.Module):
     info: StepInfo  # of the step from z
 
 
-@eqx.filter_jit
+@program
 def jacobian_program(model, z, p, solver):
     """The compiled ``(dP/dz, P(z), info)`` with ``solver`` as given (its adjoint must
     be forward mode: :func:`linearise` sets it)."""
