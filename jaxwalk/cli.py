@@ -138,7 +138,8 @@ def compilation_cache():
     """Keep every compiled program on disk, however fast it compiled (a run has
     a hundred small ones besides the step map): ``$JAXWALK_CACHE`` (default
     ``~/.cache/jaxwalk/xla``; empty: off); and the largest programs' executables
-    with their traces in its ``programs`` folder (:mod:`jaxwalk.executables`)."""
+    with their traces in ``$JAXWALK_PROGRAMS`` (default: its ``programs`` folder;
+    empty: off; :mod:`jaxwalk.executables`)."""
     import jax
 
     from . import executables
@@ -148,7 +149,8 @@ def compilation_cache():
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
-        executables.enable(Path(path) / "programs")
+        programs = os.environ.get("JAXWALK_PROGRAMS", str(Path(path) / "programs"))
+        executables.enable(programs or None)
 
 
 def fewer_malloc_arenas() -> bool:

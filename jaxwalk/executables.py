@@ -92,7 +92,7 @@ def _walk(x, out: list, leaves: set):
     program) by its values too."""
     if eqx.is_array(x):
         weak = bool(getattr(x, "weak_type", False))
-        where = str(x.sharding) if isinstance(x, jax.Array) else None
+        where = str(x.sharding) if getattr(x, "committed", False) else None  # placed by hand
         value = None if id(x) in leaves else hashlib.sha256(np.asarray(x).tobytes()).hexdigest()
         out.append(("array", tuple(np.shape(x)), str(x.dtype), weak, where, value))
     elif x is None or isinstance(x, (bool, int, float, complex, str, bytes, np.generic)):
@@ -275,7 +275,7 @@ def program(fn):
                 if path is not None and savable:
                     try:
                         _save(path, compiled, skeleton)
-                    except OSError:
+                    except Exception:  # a full disk, an executable XLA cannot serialize: not kept
                         pass
         compiled, skeleton = _LOADED[k]
         return _build(skeleton, compiled(*leaves))

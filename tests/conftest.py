@@ -20,6 +20,10 @@ import tempfile
 # many hundreds of compiled programs has crashed inside XLA, compiling or loading
 # one more: tests that run whole commands on new models do so in a subprocess, as
 # tests/test_recipes.py does.)
+# The executables kept with their traces (jaxwalk.executables) would be written for
+# nothing: a test process's cache is removed at its exit (tests/test_executables.py
+# turns them on where it checks them).
+os.environ.setdefault("JAXWALK_PROGRAMS", "")
 if "JAXWALK_CACHE" not in os.environ or os.environ.get("JAXWALK_TEST_CACHE_MADE"):
     _cache = tempfile.mkdtemp(prefix="jaxwalk-test-cache-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
