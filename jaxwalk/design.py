@@ -21,8 +21,8 @@ import jax.numpy as jnp
 import optax
 
 from .analysis.fixedpoint import linearise
-from .executables import program
 from .analysis.sensitivity import SECOND_ORDER, basin_ingredients, basin_radius, failures, known_quantities, fixed_point, quantities
+from .executables import program
 from .params import replace
 from .problem import Problem, problem  # noqa: F401  (re-exported: the [optimize] table)
 from .status import OK

@@ -174,7 +174,10 @@ def key(name: str, args: tuple) -> str | None:
 
 def _skeleton(x, leaves: list):
     """``x`` with its arrays replaced by their index in ``leaves`` (which it fills),
-    modules by ``(class, fields)``: plain data, to pickle."""
+    modules by ``(class, fields)``: plain data, to pickle. (Not a pickled
+    ``PyTreeDef``: an equinox module's comes back holding a copy of equinox's
+    sentinel, unequal to the original, so that trees rebuilt from it would not
+    match trees built in the process.)"""
     if eqx.is_array(x):
         leaves.append(x)
         return ("A", len(leaves) - 1)
@@ -207,7 +210,7 @@ def _build(s, leaves):
     return s[1]
 
 
-def _compile(fn, static, treedef, leaves, text: bool):
+def _compile(fn, static, treedef, leaves):
     """``(executable, output skeleton, whether it may be saved)``."""
     skeleton = []
 
@@ -218,9 +221,11 @@ def _compile(fn, static, treedef, leaves, text: bool):
         return out_leaves
 
     lowered = jax.jit(flat).lower(*leaves)
+    if _DIR[0] is None:
+        return lowered.compile(), skeleton[0], False
     # an executable calls its custom-call targets by address: LAPACK's are registered
     # by a lowering (or _load's initialize_lapack), any other one is not known here
-    targets = set(re.findall(r"custom_call @([\w.]+)", lowered.as_text())) if text else {"?"}
+    targets = set(re.findall(r"custom_call @([\w.]+)", lowered.as_text()))
     return lowered.compile(), skeleton[0], all(t.startswith("lapack_") for t in targets)
 
 
@@ -228,8 +233,6 @@ def _load(path: Path):
     from jax._src.lax.linalg import initialize_lapack
     from jax.experimental import serialize_executable
 
-    if path is None:
-        raise FileNotFoundError
     initialize_lapack()  # a process that loads instead of lowering has not registered LAPACK
     t = time.perf_counter()
     with open(path, "rb") as f:
@@ -247,6 +250,24 @@ def _save(path: Path, compiled, skeleton):
     atomic(path, lambda f: f.write(data))
 
 
+def _obtain(fn, k, static, treedef, leaves):
+    """``(executable, output skeleton)`` of key ``k``: loaded from the folder, else
+    compiled (and saved there)."""
+    path = None if _DIR[0] is None else _DIR[0] / f"{fn.__name__}-{k}.exe"
+    if path is not None and path.exists():
+        try:
+            return _load(path)
+        except Exception:  # written by another version, unreadable: compiled again
+            pass
+    compiled, skeleton, savable = _compile(fn, static, treedef, leaves)
+    if savable:
+        try:
+            _save(path, compiled, skeleton)
+        except Exception:  # a full disk, an executable XLA cannot serialize: not kept
+            pass
+    return compiled, skeleton
+
+
 def program(fn):
     """``fn`` as ``eqx.filter_jit(fn)`` (array leaves traced, the rest static), its
     executables kept by key in this process and, once :func:`enable` has named a
@@ -262,21 +283,10 @@ def program(fn):
         if any(isinstance(v, jax.core.Tracer) for v in leaves) or (k := key(name, args)) is None:
             return jitted(*args)
         if k not in _LOADED:
-            folder = _DIR[0]
-            path = None if folder is None else folder / f"{fn.__name__}-{k}.exe"
             try:
-                _LOADED[k] = _load(path)
-            except Exception:  # off, absent, written by another version, unreadable
-                try:
-                    compiled, skeleton, savable = _compile(fn, static, treedef, leaves, path is not None)
-                except _Unkeyable:  # an output that is not arrays, containers and modules
-                    return jitted(*args)
-                _LOADED[k] = compiled, skeleton
-                if path is not None and savable:
-                    try:
-                        _save(path, compiled, skeleton)
-                    except Exception:  # a full disk, an executable XLA cannot serialize: not kept
-                        pass
+                _LOADED[k] = _obtain(fn, k, static, treedef, leaves)
+            except _Unkeyable:  # an output that is not arrays, containers and modules
+                return jitted(*args)
         compiled, skeleton = _LOADED[k]
         return _build(skeleton, compiled(*leaves))
 
