@@ -8,12 +8,13 @@ import json
 import re
 from pathlib import Path
 
+import diffrax as dfx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import linalg
+from jaxwalk import config, linalg
 from jaxwalk.status import CODE, OK
 
 from conftest import compass_field_hlo
@@ -113,3 +114,24 @@ def test_the_profile_benchmarks_baseline_is_lapack_and_the_shipped_solves_come_b
     assert "lapack" not in compass_field_hlo()
     mb = mod.solve_microbench(n=4, k=10)
     assert min(mb["lapack_us"], mb["unrolled_us"], mb["cholesky_us"], mb["none_us"]) > 0
+
+
+def test_the_stiffness_benchmark_takes_stability_from_the_tableau_and_steps_from_the_solver():
+    mod = _bench("stiffness")
+    # the classical Runge-Kutta method: R(z) is e^z's Taylor polynomial to z^4, and
+    # its real stability boundary is 2.785 (Hairer & Wanner II, IV.2)
+    rk4 = dfx.ButcherTableau(c=np.array([0.5, 0.5, 1.0]), b_sol=np.array([1, 2, 2, 1]) / 6,
+                             b_error=np.zeros(4), a_lower=(np.array([0.5]), np.array([0.0, 0.5]),
+                                                           np.array([0.0, 0.0, 1.0])))
+    R = mod.stability_function(rk4)
+    z = -0.7 + 0.4j
+    assert abs(R(z) - (1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)) < 1e-14
+    assert mod.stable_step(R, [-1.0 + 0j]) == pytest.approx(2.785, rel=2e-3)
+    assert mod.stable_step(R, [-100.0 + 0j, -1.0 + 0j]) == pytest.approx(0.02785, rel=2e-3)  # the fastest
+    assert mod.stable_step(R, [1.0 + 0j]) == np.inf  # a growing mode limits no step
+    # tsit5's own: e^z to fifth order
+    assert abs(mod.stability_function(dfx.Tsit5.tableau)(-0.1) - np.exp(-0.1)) < 1e-8
+    # the compass's flow (|eigenvalue| ~ 4 /s) is not stiff: its steps are accuracy's
+    (row,) = mod.measure(config.load(ROOT / "configs" / "compass.toml"), samples=2)
+    assert row["domain"] == "ss" and 0 < row["accepted_steps_here"] <= row["solver_steps_in_step_map"]
+    assert row["stable_over_step_min"] > 10
