@@ -47,6 +47,7 @@ _DIR: list = [None]  # the folder, once enable() names one
 _LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "lineax")
 _TRUSTED = ("jaxwalk",) + _LIBRARIES + ("numpy", "builtins", "math", "operator", "functools")
 _LOADED: dict = {}  # key -> compiled, this process
+MAX_BYTES = 2 * 2**30  # the folder's size past which its least recently used executables go
 
 
 class _Unkeyable(Exception):
@@ -239,6 +240,10 @@ def _load(path: Path):
         blob, in_tree, out_tree, skeleton = pickle.loads(zlib.decompress(f.read()))
     compiled = serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
     jax.monitoring.record_event_duration_secs(LOAD_EVENT, time.perf_counter() - t)
+    try:
+        os.utime(path)  # used now: the last to go (_evict)
+    except OSError:
+        pass
     return compiled, skeleton
 
 
@@ -248,6 +253,28 @@ def _save(path: Path, compiled, skeleton):
     data = zlib.compress(pickle.dumps((*serialize_executable.serialize(compiled), skeleton)), 1)  # 66 -> 9 MB
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic(path, lambda f: f.write(data))
+
+
+def _evict(folder: Path, keep: Path, limit: int | None = None):
+    """Remove the least recently used executables of ``folder`` (by modification
+    time: a load touches its file) until it holds at most ``limit`` bytes
+    (:data:`MAX_BYTES`), ``keep`` spared. Every change to jaxwalk's source or to a
+    library's version makes new keys, so without this the folder only grows."""
+    limit = MAX_BYTES if limit is None else limit
+    files = []
+    for p in folder.glob("*.exe"):
+        try:
+            st = p.stat()
+        except OSError:  # removed meanwhile by another process
+            continue
+        files.append((st.st_mtime, st.st_size, p))
+    total = sum(size for _, size, _ in files)
+    for _, size, p in sorted(files):
+        if total <= limit:
+            break
+        if p != keep:
+            p.unlink(missing_ok=True)
+            total -= size
 
 
 def _obtain(fn, k, static, treedef, leaves):
@@ -263,6 +290,7 @@ def _obtain(fn, k, static, treedef, leaves):
     if savable:
         try:
             _save(path, compiled, skeleton)
+            _evict(path.parent, path)
         except Exception:  # a full disk, an executable XLA cannot serialize: not kept
             pass
     return compiled, skeleton

@@ -54,7 +54,10 @@ def test_a_second_process_loads_the_executables_and_gets_the_same_bits(tmp_path)
     first = _run(tmp_path, "compile")
     files = sorted(p.name.split("-")[0] for p in tmp_path.glob("*.exe"))
     assert files == ["jacobian_program", "step"], files
+    for p in tmp_path.glob("*.exe"):
+        os.utime(p, (1.0, 1.0))
     second = _run(tmp_path, "load")
+    assert all(p.stat().st_mtime > 1.0 for p in tmp_path.glob("*.exe"))  # a load marks them used
     assert second == first  # the same floats, to the last bit (JSON keeps every digit)
     assert first["z1"] == first["direct"]  # and those of eqx.filter_jit's program
     assert first["status"] == 0 and first["first"] == 0
@@ -117,3 +120,15 @@ def test_what_the_key_cannot_vouch_for_is_not_cached():
     assert executables.key("f", (object(),)) is None
     wheel = jw.models.get(str(ROOT / "docs" / "recipes" / "rimless_wheel.py"))  # a model given by path
     assert executables.key("f", (wheel.MODEL,)) is None
+
+
+def test_the_least_recently_used_executables_go_once_the_folder_is_full(tmp_path):
+    for age, name in enumerate("abcd"):
+        (tmp_path / f"{name}.exe").write_bytes(b"x" * 100)
+        os.utime(tmp_path / f"{name}.exe", (1000.0 + age, 1000.0 + age))
+    (tmp_path / "notes.txt").write_bytes(b"y" * 1000)  # not an executable: neither counted nor removed
+    executables._evict(tmp_path, keep=tmp_path / "a.exe", limit=250)
+    # 400 bytes: b and c, the oldest but the one just saved, go; 200 are left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.exe", "d.exe", "notes.txt"]
+    executables._evict(tmp_path, keep=tmp_path / "d.exe", limit=250)  # within the limit: nothing goes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.exe", "d.exe", "notes.txt"]
