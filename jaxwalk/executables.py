@@ -222,12 +222,11 @@ def _compile(fn, static, treedef, leaves):
         return out_leaves
 
     lowered = jax.jit(flat).lower(*leaves)
-    if _DIR[0] is None:
-        return lowered.compile(), skeleton[0], False
     # an executable calls its custom-call targets by address: LAPACK's are registered
     # by a lowering (or _load's initialize_lapack), any other one is not known here
-    targets = set(re.findall(r"custom_call @([\w.]+)", lowered.as_text()))
-    return lowered.compile(), skeleton[0], all(t.startswith("lapack_") for t in targets)
+    savable = _DIR[0] is not None and all(
+        t.startswith("lapack_") for t in re.findall(r"custom_call @([\w.]+)", lowered.as_text()))
+    return lowered.compile(), skeleton[0], savable
 
 
 def _load(path: Path):

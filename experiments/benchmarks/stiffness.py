@@ -4,8 +4,9 @@
 
 For the config's ``[initial]`` state, its parameters and its solver (an explicit
 Runge-Kutta method): one step map, then each domain of the step integrated again
-from its entry for its duration with ``SaveAt(steps=True)`` (the same method and
-tolerances, no events), which gives the solver's own accepted steps (the step
+(the model's own domains, which tests/test_modes.py holds equal to its mode table)
+from its entry for its duration with ``SaveAt(steps=True)`` (jaxwalk's solve, the
+same method and tolerances, no events), which gives the solver's own accepted steps (the step
 map's count, ``StepInfo.num_steps``, has its rejected ones too). At ``K`` of those
 steps: the eigenvalues of the flow's Jacobian ``d(vector field)/dx`` and the
 largest step ``h`` the method's stability region allows on them
@@ -30,7 +31,7 @@ import numpy as np
 
 import jaxwalk as jw
 from jaxwalk import config
-from jaxwalk.simulate import METHODS
+from jaxwalk.simulate import METHODS, _solve  # the one diffeqsolve call of every flow
 from jaxwalk.status import OK
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,9 +66,7 @@ def domain_steps(domain, t0, x0, duration, p, solver: jw.Solver):
     """The solver's step ends ``(m,)`` and states ``(m, 2n)`` across one domain."""
     entry = domain.entry(t0, x0, p)
     term = dfx.ODETerm(lambda t, x, args: domain.vector_field(t, x, entry, p))
-    sol = dfx.diffeqsolve(term, METHODS[solver.method](), t0, t0 + duration, None, x0, None,
-                          saveat=dfx.SaveAt(steps=True), max_steps=solver.max_steps,
-                          stepsize_controller=dfx.PIDController(rtol=solver.rtol, atol=solver.atol))
+    sol = _solve(term, t0, t0 + duration, x0, None, solver, dfx.SaveAt(steps=True))
     ts = np.asarray(sol.ts)
     keep = np.isfinite(ts)
     return ts[keep], np.asarray(sol.ys)[keep], entry
