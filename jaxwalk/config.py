@@ -3,7 +3,8 @@
 A config names a zoo model and gives (all optional but ``model``)::
 
     model = "compass"
-    [options]     # structural switches of the model's build(), e.g. ground_checks
+    [options]     # structural options of the model's build(), e.g. ground_checks, contacts
+    [laws]        # per mode, the control laws by name where they differ from the model's rule
     [params]      # fields of the model's Params (see `jaxwalk params MODEL`)
     [initial]     # the section coordinates, by name (default: the model's guess)
     [start]       # a full state inside a domain, `domain = "kl"`, `state = [q, qd]`:
@@ -55,15 +56,17 @@ SECTIONS = {
 MAX_RATE = 100.0  # |angular rate| bound of [initial] and [start], rad/s
 # Tables a command validates itself (jaxwalk.problem, jaxwalk.studies.basin, jaxwalk.studies.search): kept as given.
 COMMAND_TABLES = ("optimize", "basin", "search")
-TOP = {"model", "description", "options", "params", "initial", "start", *SECTIONS, *COMMAND_TABLES}
+TOP = {"model", "description", "options", "laws", "params", "initial", "start", *SECTIONS, *COMMAND_TABLES}
 
 
 @functools.cache
-def _built(name: str, options: tuple):
-    """The model ``name`` built with structural ``options`` (cached: a rebuilt model
-    has new functions, which would recompile every solve)."""
+def _built(name: str, options: tuple, laws: tuple = ()):
+    """The model ``name`` built with structural ``options`` and per-mode ``laws``
+    (cached: a rebuilt model has new functions, which would recompile every solve)."""
     module = models.get(name)
     with models.eagerly():  # built eagerly even when first asked for inside a trace
+        if laws:
+            return module.build(**dict(options), laws=laws)
         return module.build(**dict(options)) if options else module.MODEL
 
 
@@ -96,8 +99,12 @@ class Config:
         return models.get(self.model_name)
 
     @property
+    def laws(self) -> tuple:  # ((mode, (law names, ...)), ...) where they differ from the rule
+        return tuple((m, tuple(v)) for m, v in sorted(self.raw.get("laws", {}).items()))
+
+    @property
     def model(self):
-        return _built(self.model_name, self.options)
+        return _built(self.model_name, self.options, self.laws)
 
     @functools.cached_property
     def params(self):  # the model's Params pytree
@@ -122,7 +129,7 @@ class Config:
         s = self.raw.get("start")
         if s is None:
             return None
-        return [d for d, _ in self.schema["domains"]].index(s["domain"]), jnp.array(s["state"])
+        return list(self.model.domain_names).index(s["domain"]), jnp.array(s["state"])
 
 
 # The validation kit: every check of a config, a table or an argument goes through
@@ -198,14 +205,46 @@ def _section(name: str, table: dict) -> dict:
     return out
 
 
-def _options(allowed, table: dict) -> dict:
-    """Structural switches of the model (keyword arguments of its ``build``), e.g.
-    ``[options] ground_checks = true`` for the biped."""
-    keys_of("options", table, allowed)
+def _options(spec: dict, table: dict) -> dict:
+    """Structural options of the model (keyword arguments of its ``build``), e.g.
+    ``[options] ground_checks = true`` or ``contacts = "unilateral"`` for the biped:
+    each one of its choices (``spec``: ``{option: [default, ...]}``)."""
+    keys_of("options", table, spec)
     for k, v in table.items():
-        if not isinstance(v, bool):
-            raise ConfigError(f"options.{k}: expected true or false, got {v!r}")
+        choices = spec[k]
+        if all(isinstance(c, bool) for c in choices):
+            if not isinstance(v, bool):
+                raise ConfigError(f"options.{k}: expected true or false, got {v!r}")
+        else:
+            choice(f"options.{k}", v, tuple(choices))
     return dict(sorted(table.items()))
+
+
+def _laws(schema: dict, options: dict, table: dict) -> dict:
+    """``[laws]``: the modes whose control laws differ from the model's rule, each a
+    non-empty list of law names the mode can take (``jaxwalk params MODEL``)."""
+    if not table:
+        return {}
+    choices = schema.get("laws", {})
+    contacts = options.get("contacts", schema["options"].get("contacts", ["paper"])[0])
+    modes = choices.get(contacts)
+    if not modes:
+        raise ConfigError(f"laws: model {schema.get('name', '')!s}takes no [laws] table".replace("  ", " "))
+    keys_of("laws", table, tuple(modes))
+    out = {}
+    for mode, names in table.items():
+        allowed = modes[mode]["allowed"]
+        if not isinstance(names, list) or not names:
+            raise ConfigError(f"laws.{mode}: expected a non-empty list of law names (some of {', '.join(allowed)}), "
+                              f"got {names!r}")
+        for n in names:
+            if n not in allowed:
+                raise ConfigError(f"laws.{mode}: {n!r} is not a law mode {mode} can take "
+                                  f"(it takes {', '.join(allowed)})")
+        if len(set(names)) != len(names):
+            raise ConfigError(f"laws.{mode}: a law named twice in {names!r}")
+        out[mode] = list(names)
+    return dict(sorted(out.items()))
 
 
 def _coordinate(where: str, v, angle: bool) -> float:
@@ -218,11 +257,13 @@ def _coordinate(where: str, v, angle: bool) -> float:
     return v
 
 
-def _start(schema: dict, raw: dict):
+def _start(schema: dict, raw: dict, options: dict):
     if "start" not in raw:
         return None
     t = keys_of("start", raw["start"], ("domain", "state"))
-    domains = dict(schema["domains"])
+    from .models import options_key
+
+    domains = dict(schema.get("tables", {}).get(options_key(options, schema["options"]), schema["domains"]))
     choice("start.domain", t.get("domain"), tuple(domains))
     coords = domains[t["domain"]]
     n = len(coords)
@@ -256,11 +297,14 @@ def check(raw: dict) -> dict:
         if missing:
             raise ConfigError(f"initial.{missing[0]}: missing (the section needs {', '.join(names)})")
     init = {n: _coordinate(f"initial.{n}", init.get(n, schema["guess"][n]), n in schema["angles"]) for n in names}
-    start = _start(schema, raw)
+    start = _start(schema, raw, options)
+    laws = _laws(schema, options, table("laws", raw.get("laws", {})))
     settings = {s: _section(s, table(s, raw.get(s, {}))) for s in SECTIONS}
     if "description" in raw and not isinstance(raw["description"], str):
         raise ConfigError("description: expected a string")
     clean = {"model": raw["model"], "options": options, "params": params, "initial": init, **settings}
+    if laws:
+        clean["laws"] = laws
     for t in COMMAND_TABLES:
         if t in raw:
             clean[t] = table(t, raw[t])

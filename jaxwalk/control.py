@@ -1,39 +1,43 @@
-"""Control laws (paper section IV) and their composition per domain (section V).
+"""Control laws (paper section IV) and their composition per mode (section V).
 
-A law is a callable ``law(t, dyn, entry, p) -> u`` of shape ``(m,)`` (torques at
-the domain's relative joints), where ``dyn`` is the domain's
-:class:`~jaxwalk.hybrid.constraints.Manipulator` at the current state. Gains are
-read from the parameter pytree ``p`` by field name, so they can be differentiated
-and changed without recompiling.
+A *law* is a callable ``law(t, dyn, entry, p) -> u`` of shape ``(m,)`` (torques at
+the mode's relative joints), where ``dyn`` holds the mode's equations of motion at
+the current state (a :class:`~jaxwalk.hybrid.constraints.Manipulator`, or on a
+chain table its :class:`~jaxwalk.hybrid.chain.ChainState`). A *correction* sees the
+closed loop so far and adjusts it: ``correction(t, dyn, memory, p, u, f) -> (u,
+f)`` with ``f = M^-1 (h - B u)``. Gains are read from the parameter pytree ``p`` by
+field name, so they can be differentiated and changed without recompiling.
+
+On a chain table every mode runs the same laws, each configured per mode by its
+array fields (``on`` masks, gain matrices: a mode without the law has them zero,
+and the law gives exactly zero there); the table stacks them over the modes and
+builds the law of the mode it runs from their rows (:mod:`jaxwalk.hybrid.chain`).
+So a new law is one class, and it is what the step map runs.
 
 Laws here:
 
-- :class:`ControlledSymmetries` (eq. 11), full actuation;
-- :class:`PartialControlledSymmetries` (eq. 12), a chosen block of coordinates
-  and inputs (the paper's "first k" is ``coordinates = inputs = range(k)``);
-- :class:`SpringDamper` (eq. 13) on chosen joints (the ankles);
-- :class:`ScuffingPrevention` (eq. 15) on one joint (the swing ankle);
-- :class:`LambdaZeroing` (eq. 14), not a law but a *correction*: it is given the
-  sum ``u`` of the other laws and adds one input so that a chosen multiplier
-  component (of the domain's constraint, or of a virtual one) follows
-  ``lambda_r = lambda_0 - a (t - t0) - b (s(q) - s(q0))``: the paper's ramp in
-  time (``b = 0``), or, with ``a = 0``, a *time-independent* law whose reference
-  is a function of the state through a phase ``s`` (the paper's future work).
+- :class:`ControlledSymmetries` (eq. 11), full actuation, ``B`` solved at run time
+  (the zoo's);
+- :class:`PartialControlledSymmetries` (eqs. 11, 12) with ``B``'s inverse block as a
+  constant gain (every chart's ``B`` is constant): a block of coordinates and
+  inputs, all of them for eq. 11;
+- :class:`SpringDamper` (eq. 13) at chosen joints (the ankles);
+- :class:`ScuffingPrevention` (eq. 15) at one joint (the swing ankle);
+- corrections: :class:`LambdaZeroing` (eq. 14: one input drives a multiplier along a
+  ramp in time or in a phase) and :class:`SaturatedAnkle` (the stance-ankle torque
+  clipped to what the sole can hold).
 
-:class:`Control` is a domain's composition: the sum of its laws plus an optional
-correction; its ``enter(t0, dyn, p)`` gives the correction's ``lambda_0`` (which
-:func:`~jaxwalk.hybrid.domain.mechanical` stores as ``entry.memory``).
+:class:`Control` is a domain's composition in a model given by its domains (the
+zoo's): the sum of its laws.
 """
 
 import abc
-from collections.abc import Callable
 
 import equinox as eqx
 import jax.numpy as jnp
+from jaxtyping import Array
 
 from . import linalg
-from .hybrid.constraints import constraint_terms, multiplier
-from .hybrid.domain import Entry
 from .mechanics import Lagrangian
 
 
@@ -47,11 +51,28 @@ class AbstractLaw(eqx.Module):
 
     @abc.abstractmethod
     def __call__(self, t, dyn, entry, p):
-        """**Arguments:** ``t`` time; ``dyn`` the domain's manipulator at the current
-        state; ``entry`` the domain's :class:`~jaxwalk.hybrid.domain.Entry`; ``p``
-        the parameter pytree.
+        """**Arguments:** ``t`` time; ``dyn`` the mode's equations of motion at the
+        current state; ``entry`` the domain's :class:`~jaxwalk.hybrid.domain.Entry`
+        (on a chain table: the mode's entry memory); ``p`` the parameter pytree.
 
-        **Returns:** the inputs ``u``, shape ``(m,)`` (the domain's ``B`` columns)."""
+        **Returns:** the inputs ``u``, shape ``(m,)`` (the mode's ``B`` columns)."""
+
+
+class AbstractCorrection(eqx.Module):
+    """A correction of the closed loop (abstract): given the other laws' input ``u``
+    and ``f = M^-1 (h - B u)``, it returns both adjusted. ``memory`` is the mode's
+    entry memory ``(t0, ...)``: a correction keeps ``size`` entries of it from
+    ``memory[at]`` on, which :meth:`enter` gives at the mode's entry."""
+
+    size: eqx.AbstractClassVar[int]
+
+    @abc.abstractmethod
+    def __call__(self, t, dyn, memory, at: int, p, u, f):
+        """**Returns:** ``(u (m,), f (n,))``."""
+
+    def enter(self, dyn, u, f, p) -> tuple:
+        """This correction's entries of the entry memory: ``size`` scalars."""
+        return (jnp.zeros(()),) * self.size
 
 
 class ControlledSymmetries(AbstractLaw):
@@ -69,181 +90,227 @@ class ControlledSymmetries(AbstractLaw):
 
 
 class PartialControlledSymmetries(AbstractLaw):
-    """Eq. 12: shape only the coordinates ``coordinates`` with the inputs ``inputs``
-    (the square block ``B[coordinates, inputs]``), the other inputs get nothing:
+    """Eqs. 11, 12 with a constant ``B``: ``u = G (N(q) - N(q + gamma s))``, where
+    ``s`` ``(n,)`` is 1 on the shaped coordinates and ``G`` ``(m, n)`` places
+    ``B[coordinates, inputs]^-1`` (the square block) at those inputs and
+    coordinates; the other inputs get nothing. All coordinates and inputs: eq. 11;
+    the paper's eq. 12 is the first ``k`` of each. With ``coordinates`` the actuated
+    coordinates of a constrained mode whose other coordinates are held by the
+    constraint (the stance foot in heel contact), it is controlled symmetries on
+    that mode. :meth:`of` builds one from ``B``; ``dyn.gravity(q')`` is ``N`` at
+    another configuration."""
 
-        u[inputs] = B_a^-1 (N_a(q) - N_a(q + gamma 1_a)),  N_a = N[coordinates],
-
-    where ``1_a`` is 1 on ``coordinates`` and 0 elsewhere. The paper's form is
-    ``coordinates = inputs = (0, ..., k-1)`` (top-left k x k block). With
-    ``coordinates`` the actuated coordinates of a constrained domain whose other
-    coordinates are held by the constraint (e.g. the stance foot angle in heel
-    contact), it is controlled symmetries on that domain.
-    """
-
-    lagrangian: Lagrangian
-    coordinates: tuple[int, ...] = eqx.field(static=True)
-    inputs: tuple[int, ...] = eqx.field(static=True)
+    gain: Array  # (m, n)
+    shift: Array  # (n,)
     gamma: str = eqx.field(static=True, default="gamma")
 
+    @classmethod
+    def of(cls, B, coordinates, inputs, gamma: str = "gamma"):
+        """The law of ``B`` ``(n, m)`` (a NumPy array) on ``coordinates`` with ``inputs``."""
+        import numpy as np
+
+        B = np.asarray(B)
+        gain, shift = np.zeros((B.shape[1], B.shape[0])), np.zeros(B.shape[0])
+        c, i = list(coordinates), list(inputs)
+        if c:
+            gain[np.ix_(i, c)] = np.linalg.inv(B[np.ix_(c, i)])
+            shift[c] = 1.0
+        return cls(gain, shift, gamma)
+
     def __call__(self, t, dyn, entry, p):
-        c, i = jnp.array(self.coordinates), jnp.array(self.inputs)
-        gamma = _gain(p, self.gamma)
-        shift = jnp.zeros_like(dyn.q).at[c].set(gamma)
-        dN = (dyn.N - self.lagrangian.gravity(dyn.q + shift, p))[c]
-        Ba = dyn.B[c][:, i]
-        return jnp.zeros(dyn.B.shape[1]).at[i].set(linalg.solve(Ba, dN))
+        N_shifted = dyn.gravity(dyn.q + _gain(p, self.gamma) * self.shift)
+        return self.gain @ (dyn.N - N_shifted)
 
 
 class SpringDamper(AbstractLaw):
-    """Eq. 13 on the joints ``joints_at`` (indices into the domain's inputs):
-    ``u_j = -k (Theta_j - Theta_0j) - c Thetadot_j``. ``joints(q, p) -> (m,)`` must
-    be the domain's relative joint angles (the same function that defines ``B``),
-    so ``Thetadot = B^T qd``. The rest angle ``Theta_0j`` is ``p.<theta0>``, plus
-    ``p.<offsets[i]>`` for the ``i``-th joint where ``offsets`` names one (``()``:
-    the paper's, one rest angle for every joint)."""
+    """Eq. 13 at the inputs ``joints``: ``u_j = -k (Theta_j - Theta_0j) - c
+    Thetadot_j`` on the mode's relative joint angles ``Theta = dyn.joints`` (the
+    angles ``B = (dTheta/dq)^T`` is made of, so ``Thetadot = B^T qd``), 0 at the
+    other inputs (``inputs`` in all), and 0 everywhere in a mode whose ``on`` is
+    false. The rest angle ``Theta_0j`` is ``p.<theta0>``,
+    plus ``p.<offsets[j]>`` where ``offsets`` names one (``()``: the paper's, one
+    rest angle for every joint)."""
 
-    joints: Callable
-    joints_at: tuple[int, ...] = eqx.field(static=True)
+    joints: tuple[int, ...] = eqx.field(static=True)
+    inputs: int = eqx.field(static=True)
+    offsets: tuple[str | None, ...] = eqx.field(static=True, default=())
+    on: Array | None = None  # () bool: where some modes of a table have none (None: on)
     k: str = eqx.field(static=True, default="k")
     c: str = eqx.field(static=True, default="c")
     theta0: str = eqx.field(static=True, default="theta0")
-    offsets: tuple[str | None, ...] = eqx.field(static=True, default=())
 
     def rest(self, p):
-        """The rest angles ``Theta_0``, ``(len(joints_at),)``."""
-        names = self.offsets + (None,) * (len(self.joints_at) - len(self.offsets))
-        base = _gain(p, self.theta0)
-        return jnp.stack([base if n is None else base + _gain(p, n) for n in names])
+        """The rest angles ``Theta_0``, ``(inputs,)``."""
+        names = self.offsets + (None,) * (self.inputs - len(self.offsets))
+        return _gain(p, self.theta0) + jnp.stack([0.0 if n is None else _gain(p, n) for n in names])
 
     def __call__(self, t, dyn, entry, p):
-        j = jnp.array(self.joints_at)
-        theta = self.joints(dyn.q, p)[j]
-        thetad = (dyn.B.T @ dyn.qd)[j]
-        torque = -_gain(p, self.k) * (theta - self.rest(p)) - _gain(p, self.c) * thetad
-        return jnp.zeros(dyn.B.shape[1]).at[j].set(torque)
+        torque = -_gain(p, self.k) * (dyn.joints - self.rest(p)) - _gain(p, self.c) * (dyn.B.T @ dyn.qd)
+        if self.on is not None:
+            torque = jnp.where(self.on, torque, 0.0)
+        return jnp.stack([torque[j] if j in self.joints else jnp.zeros(()) for j in range(self.inputs)])
 
 
 class ScuffingPrevention(AbstractLaw):
-    """Eq. 15: a torque ``sign * alpha exp(-rho h(q))`` at input ``joint``, where
-    ``height(q, p)`` is the swing toe height and ``sign`` is chosen by the model so
-    that the torque lifts the toe (dorsiflexion)."""
+    """Eq. 15: a torque ``sign * alpha exp(-rho h)`` at input ``joint`` where ``on``,
+    ``h`` the height of the point ``point`` (the swing toe); ``sign`` is chosen by the
+    model so that the torque lifts the toe (dorsiflexion)."""
 
-    height: Callable
-    joint: int = eqx.field(static=True)
+    on: Array  # () bool
+    point: str = eqx.field(static=True, default="ns_toe")
+    joint: int = eqx.field(static=True, default=3)
+    inputs: int = eqx.field(static=True, default=4)
     sign: float = eqx.field(static=True, default=1.0)
     alpha: str = eqx.field(static=True, default="alpha")
     rho: str = eqx.field(static=True, default="rho")
 
     def __call__(self, t, dyn, entry, p):
-        h = self.height(dyn.q, p)
-        size = _gain(p, self.alpha) * jnp.exp(-_gain(p, self.rho) * h)
-        return jnp.zeros(dyn.B.shape[1]).at[self.joint].set(self.sign * size)
+        h = jnp.where(self.on, dyn.points[self.point][1], 0.0)
+        size = jnp.where(self.on, self.sign * _gain(p, self.alpha) * jnp.exp(-_gain(p, self.rho) * h), 0.0)
+        return jnp.stack([size if j == self.joint else jnp.zeros(()) for j in range(self.inputs)])
 
 
-class LambdaZeroing(eqx.Module):
-    """Eq. 14 as a correction: given the other laws' input ``u``, add ``v`` at input
-    ``joint`` so that the multiplier component ``component`` follows
+def multipliers(dyn, fs: tuple, rows) -> Array:
+    """Multipliers of the contact rows ``rows`` ``(R,)`` alone (the others read 0) for
+    the generalised forces ``M fs``, ``fs = (M^-1 f (n, k), use_a (k,))``, with the
+    ``Adot qd`` term in column ``j`` times ``use_a[j]``: eq. 6 on a chain table's
+    masked rows, ``(R, k)`` (:func:`~jaxwalk.hybrid.constraints.multiplier`)."""
+    f, use_a = fs
+    if rows.shape[0] == 0:
+        return jnp.zeros((0, f.shape[1]))
+    w = jnp.where(rows, 1.0, 0.0)
+    G = w[:, None] * (dyn.A @ dyn.MinvAT) * w[None, :] + jnp.diag(1.0 - w)
+    rhs = w[:, None] * (dyn.A @ f - dyn.a[:, None] * use_a[None, :])
+    return linalg.spd_solve(G, rhs)
 
-        lambda_r = lambda_0 - a (t - t0) - b (s(q) - s(q0)),
-        a = p.<rate>,  b = p.<phase_rate> (0 without a ``phase``).
 
-    ``b = 0`` is the paper's law: the multiplier is a ramp in the time since the
-    domain's entry ``t0``. ``a = 0`` is its time-independent version: the reference
-    is a function of the state, through a *phase* ``s(q, p)`` that grows
-    monotonically through the domain (the biped's: the hip's forward position), so
-    a multiplier guard (``lambda = 0``) fires when the robot has moved ``lambda_0 /
-    b`` along its phase, however long that took. A slow, perturbed step keeps its
-    contact until it has got as far as a fast one; under the ramp it lets go on the
-    clock. The flow is then autonomous given the entry state (no clock in it),
-    which is what a phase-based (hybrid zero dynamics style) controller is.
+class LambdaZeroing(AbstractCorrection):
+    """Eq. 14 as a correction: given the other laws' input ``u``, add ``v`` at the
+    input ``joint`` (one-hot ``(m,)``) so that the multiplier ``component`` (one-hot
+    over the table's rows, ``(R,)``) of the rows ``rows`` (those the mode holds, or
+    a *virtual* set: the multiplier that would hold them) follows
 
-    The multiplier is affine in the input, ``lambda(u + v e_j) = lambda(u) + s v``
-    with ``s = d lambda / d u_j``, so ``v = (lambda_r - lambda(u)) / s`` and the
-    *total* multiplier follows ``lambda_r`` exactly.
+        lambda_r = lambda_0 - a (t - t0) - b (s - s0),
 
-    ``constraint``: ``None`` uses the domain's own constraint (``dyn.A``,
-    ``dyn.a``); a function ``(q, p) -> (c,)`` makes it *virtual*: the multiplier
-    that would hold that constraint (the domain does not enforce it).
-    ``lambda_0``: at entry, the multiplier with this correction at zero and every
-    other law on; with ``from_zero=True`` it is 0 (the multiplier is carried on
-    from a zero reached in the previous domain). ``switch`` names a parameter
-    multiplying the correction (1 on, 0 off; ``None``: always on).
-    """
+    ``a``, ``b`` the parameters the one-hot ``rate`` picks from the table's
+    ``rates`` and ``phase_rates`` (``None``: 0), ``s`` the forward position of the
+    point ``phase`` (the hip), ``t0``, ``lambda_0``, ``s0`` their values at the
+    mode's entry (``lambda_0 = 0`` with ``from_zero``: carried on from a zero reached
+    before). ``b = 0`` is the paper's ramp in time; ``a = 0`` with ``b != 0`` its
+    time-independent version (the multiplier guards fire when the robot has moved
+    ``lambda_0 / b`` along its phase, however long that took). The multiplier is
+    affine in the input, ``lambda(u + v e_j) = lambda(u) + s v``, so ``v = (lambda_r -
+    lambda(u)) / s`` and the *total* multiplier follows ``lambda_r`` exactly. ``switch``
+    names a parameter multiplying the correction (1 on, 0 off)."""
 
-    joint: int = eqx.field(static=True)
-    component: int = eqx.field(static=True)
-    rate: str = eqx.field(static=True)
-    constraint: Callable | None = None
-    from_zero: bool = eqx.field(static=True, default=False)
-    switch: str | None = eqx.field(static=True, default="lambda_zeroing")
-    phase: Callable | None = None
-    phase_rate: str | None = eqx.field(static=True, default=None)
+    on: Array  # () bool
+    joint: Array  # (m,) one-hot
+    component: Array  # (R,) one-hot
+    rows: Array  # (R,) bool
+    rate: Array  # (len(rates),) one-hot
+    from_zero: Array  # () bool
+    rates: tuple[str | None, ...] = eqx.field(static=True, default=())
+    phase_rates: tuple[str | None, ...] = eqx.field(static=True, default=())
+    phase: str = eqx.field(static=True, default="hip")
+    switch: str = eqx.field(static=True, default="lambda_zeroing")
+    size = 2  # lambda_0, s0
 
-    def terms(self, dyn, p):
-        """``(A, Adot qd)`` of the constraint whose multiplier is controlled."""
-        if self.constraint is None:
-            return dyn.A, dyn.a
-        return constraint_terms(self.constraint, dyn.q, dyn.qd, p)
+    def _multiplier(self, dyn, f):
+        return self.component @ multipliers(dyn, (f[:, None], jnp.ones(1)), self.rows)[:, 0]
 
-    def multiplier(self, dyn, u, p):
-        """The controlled multiplier component under total input ``u``."""
-        A, a = self.terms(dyn, p)
-        return multiplier(dyn.M, dyn.h - dyn.B @ u, A, a)[self.component]
+    def enter(self, dyn, u, f, p):
+        lam0 = jnp.where(self.on & ~self.from_zero, self._multiplier(dyn, f), 0.0)
+        return lam0, dyn.points[self.phase][0]
 
-    def reference(self, t, dyn, entry, p):
-        """``lambda_r`` at time ``t`` and configuration ``dyn.q``."""
-        ref = entry.memory - _gain(p, self.rate) * (t - entry.t0)
-        if self.phase is None:
-            return ref
-        s0 = self.phase(entry.x0[: dyn.q.shape[0]], p)
-        return ref - _gain(p, self.phase_rate) * (self.phase(dyn.q, p) - s0)
+    def __call__(self, t, dyn, memory, at, p, u, f):
+        e = self.joint
+        lz = multipliers(dyn, (jnp.stack([f, -dyn.MinvB @ e], 1), jnp.array([1.0, 0.0])), self.rows)
+        lam_u, s = self.component @ lz
+        rate, b = (jnp.stack([jnp.zeros(()) if n is None else _gain(p, n) for n in names]) @ self.rate
+                   for names in (self.rates, self.phase_rates))
+        ref = memory[at] - rate * (t - memory[0]) - b * (dyn.points[self.phase][0] - memory[at + 1])
+        v = (ref - lam_u) / jnp.where(self.on, s, 1.0)
+        v = jnp.where(self.on, _gain(p, self.switch) * v, 0.0)
+        return u + v * e, f - v * (dyn.MinvB @ e)
 
-    def enter(self, t0, dyn, p, u):
-        if self.from_zero:
-            return jnp.zeros(())
-        return self.multiplier(dyn, u, p)
 
-    def __call__(self, t, dyn, entry, p, u):
-        A, a = self.terms(dyn, p)
-        lam = multiplier(dyn.M, dyn.h - dyn.B @ u, A, a)[self.component]
-        e = jnp.zeros(dyn.B.shape[1]).at[self.joint].set(1.0)
-        # d lambda / d u_j: the multiplier of the force -B e_j with no Adot qd term.
-        s = multiplier(dyn.M, -dyn.B @ e, A, jnp.zeros_like(a))[self.component]
-        v = (self.reference(t, dyn, entry, p) - lam) / s
-        if self.switch is not None:
-            v = _gain(p, self.switch) * v
-        return v * e
+class SaturatedAnkle(AbstractCorrection):
+    """The stance-ankle torque clipped to what the sole can hold: input ``joint`` is
+    changed by the least amount that keeps the centre of pressure of the stance
+    foot's reaction between its heel and toe, ``p.<margin>`` inside each, at the
+    normal force that results (where ``on``: a mode whose stance foot is flat).
+
+    The reaction's normal force ``F_y`` and moment ``M`` (about the origin, the
+    ground's on the stance foot: all of it less the held rows ``off`` ``(R,)``, those
+    on the other foot) are affine in the input, as the multipliers are, so the two
+    bounds ``M - (x_heel + m) F_y >= 0`` and ``(x_toe - m) F_y - M >= 0`` are affine in
+    the change and the least change that meets both is exact; where none does (the
+    foot cannot hold the body at all) the centre of pressure is put midway between
+    the two bounds. ``reaction(dyn, qdd, lam, p, off)`` is the table's
+    (:func:`jaxwalk.hybrid.chain.reaction`)."""
+
+    on: Array  # () bool
+    off: Array  # (R,) bool
+    reaction: object = eqx.field(static=True)
+    joint: int = eqx.field(static=True, default=0)
+    heel: str = eqx.field(static=True, default="s_heel")
+    toe: str = eqx.field(static=True, default="s_toe")
+    margin: str = eqx.field(static=True, default="sole_margin")
+    size = 0
+
+    def __call__(self, t, dyn, memory, at, p, u, f):
+        e = jnp.zeros(u.shape[0]).at[self.joint].set(1.0)
+        df = -(dyn.MinvB @ e)
+        held = dyn.row["held"]
+        lam = multipliers(dyn, (jnp.stack([f, df], 1), jnp.array([1.0, 0.0])), held)
+        qdd = -jnp.stack([f, df], 1) + dyn.MinvAT @ lam
+        F, M = self.reaction(dyn, qdd[:, 0], lam[:, 0], p, self.off)
+        F1, M1 = self.reaction(dyn, qdd[:, 0] + qdd[:, 1], lam[:, 0] + lam[:, 1], p, self.off)
+        dF, dM = F1 - F, M1 - M  # the change per unit of torque (affine: exact)
+        m = _gain(p, self.margin)
+        xh, xt = dyn.points[self.heel][0] + m, dyn.points[self.toe][0] - m
+        g = jnp.stack([M - xh * F[1], xt * F[1] - M])
+        s = jnp.stack([dM - xh * dF[1], xt * dF[1] - dM])
+        bound = -g / jnp.where(s == 0.0, 1.0, s)
+        lo = jnp.max(jnp.where(s > 0.0, bound, -jnp.inf))
+        hi = jnp.min(jnp.where(s < 0.0, bound, jnp.inf))
+        mid = (g[1] - g[0]) / jnp.where(s[0] == s[1], 1.0, s[0] - s[1])
+        v = jnp.where(lo <= hi, jnp.clip(0.0, lo, hi), mid)
+        v = jnp.where(self.on & jnp.isfinite(v), v, 0.0)
+        return u + v * e, f + v * df
+
+
+class Push(eqx.Module):
+    """An external force on the robot at one of its point masses (not a control law:
+    it pushes from outside, so the ground's reaction is what remains of the momentum
+    balance without it): ``F = p.<size> (t - p.<start>)^+ direction`` at mass
+    ``mass`` (``t`` the time since the step began), where ``on``. A chain table adds
+    ``J_mass^T F`` to the generalised forces (:mod:`jaxwalk.hybrid.chain`)."""
+
+    on: Array  # () bool
+    mass: int = eqx.field(static=True)
+    direction: tuple[float, float] = eqx.field(static=True)
+    size: str = eqx.field(static=True, default="push")
+    start: str | None = eqx.field(static=True, default=None)
+
+    def force(self, t, p):
+        """The force ``(2,)`` at time ``t``."""
+        since = t if self.start is None else jnp.maximum(t - _gain(p, self.start), 0.0)
+        return jnp.where(self.on, _gain(p, self.size) * since, 0.0) * jnp.asarray(self.direction)
 
 
 class Control(eqx.Module):
-    """A domain's control: the sum of its laws, plus an optional correction
-    (:class:`LambdaZeroing`) that sees that sum as a known input."""
+    """A domain's control in a model given by its domains: the sum of its laws."""
 
     laws: tuple[AbstractLaw, ...]
-    correction: LambdaZeroing | None = None
 
     def __check_init__(self):
         for law in self.laws:
             if not isinstance(law, AbstractLaw):
                 raise TypeError(f"Control: {type(law).__name__} is not a control law (subclass jaxwalk.control.AbstractLaw)")
 
-    def base(self, t, dyn, entry, p):
-        """The sum of the laws (without the correction)."""
+    def __call__(self, t, dyn, entry, p):
         u = jnp.zeros(dyn.B.shape[1])
         for law in self.laws:
             u = u + law(t, dyn, entry, p)
         return u
-
-    def __call__(self, t, dyn, entry, p):
-        u = self.base(t, dyn, entry, p)
-        if self.correction is not None:
-            u = u + self.correction(t, dyn, entry, p, u)
-        return u
-
-    def enter(self, t0, dyn, p):
-        """Entry memory: the correction's ``lambda_0`` (``None`` without one)."""
-        if self.correction is None:
-            return None
-        entry = Entry(t0, jnp.concatenate([dyn.q, dyn.qd]), None)
-        return self.correction.enter(t0, dyn, p, self.base(t0, dyn, entry, p))

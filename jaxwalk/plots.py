@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 def unit_of(model, name: str) -> str:
     """``rad`` for a configuration angle of ``model`` (any domain's), else ``rad/s``."""
-    return "rad" if any(name in d.coordinates for d in model.domains) else "rad/s"
+    return "rad" if any(name in c for c in model.table.coordinates) else "rad/s"
 
 
 def _param_label(name: str, doc: str | None) -> str:
@@ -28,7 +28,7 @@ def _param_label(name: str, doc: str | None) -> str:
 def _domain_legend(ax, model, used, **kw):
     from matplotlib.lines import Line2D
 
-    ax.legend(handles=[Line2D([], [], color=f"C{i % 10}", lw=2, label=model.domains[i].name) for i in sorted(used)],
+    ax.legend(handles=[Line2D([], [], color=f"C{i % 10}", lw=2, label=model.domain_names[i]) for i in sorted(used)],
               title="domain", fontsize=8, title_fontsize=8, **kw)
 
 
@@ -38,7 +38,7 @@ def angles(model, segments, path, title=""):
     fig, (ax, axd) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     colours = {}
     for _, i, ts, xs in segments:
-        names = model.domains[i].coordinates
+        names = model.table.coordinates[i]
         n = len(names)
         for j, name in enumerate(names):
             new = name not in colours
@@ -194,7 +194,7 @@ def animate(model, p, segments, offsets, path, slope=0.0, fps=25, frames_per_dom
         pts, i, t = frames[n]
         line.set_data(pts[:, 0], pts[:, 1])
         line.set_color(f"C{i % 10}")
-        label.set_text(f"t = {t:.3f}  {model.domains[i].name}")
+        label.set_text(f"t = {t:.3f}  {model.domain_names[i]}")
         return line, label
 
     anim = FuncAnimation(fig, draw, frames=len(frames), blit=True)
@@ -223,14 +223,14 @@ def phase(model, segments, path, title="Fig. 5: phase portraits"):
     """Angle against rate for every coordinate (by name), all segments."""
     names = []
     for _, i, _, _ in segments:
-        names += [n for n in model.domains[i].coordinates if n not in names]
+        names += [n for n in model.table.coordinates[i] if n not in names]
     cols = min(3, len(names))
     rows = int(np.ceil(len(names) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
     for k, name in enumerate(names):
         ax = axes.flat[k]
         for _, i, ts, xs in segments:
-            c = model.domains[i].coordinates
+            c = model.table.coordinates[i]
             if name in c:
                 j = c.index(name)
                 ax.plot(xs[:, j], xs[:, len(c) + j], color=f"C{i % 10}", lw=1.2)
@@ -249,7 +249,7 @@ def multipliers(model, samples, path):
     fig, (axd, axl, axu) = plt.subplots(3, 1, figsize=(9, 7), sharex=True,
                                         gridspec_kw={"height_ratios": [1, 3, 3]})
     for i, ts, out in samples:
-        name = model.domains[i].name
+        name = model.domain_names[i]
         c = f"C{i % 10}"
         axd.axvspan(ts[0], ts[-1], color=c, alpha=0.5)
         axd.text((ts[0] + ts[-1]) / 2, 0.5, name, ha="center", va="center", fontsize=8)
@@ -299,7 +299,7 @@ def ground(model, samples, path, title="ground reactions along one step"):
         return label
 
     for i, ts, _, out in samples:
-        name, c = model.domains[i].name, f"C{i % 10}"
+        name, c = model.domain_names[i], f"C{i % 10}"
         ts = np.asarray(ts)
         o = {k: np.asarray(v) for k, v in out.items()}
         mid = (ts[0] + ts[-1]) / 2

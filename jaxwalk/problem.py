@@ -20,8 +20,9 @@ OPTIMISERS = ("adabelief", "adadelta", "adafactor", "adagrad", "adam", "adamax",
 def quantity_docs(cfg) -> dict:
     """``{quantity: description}`` a gait of ``cfg``'s model (with its options) has
     (:func:`jaxwalk.analysis.sensitivity.known_quantities`, read from the schema)."""
-    key = ",".join(k for k, v in sorted(cfg.raw["options"].items()) if v)
-    return cfg.schema["quantities"][key]
+    from .models import options_key
+
+    return cfg.schema["quantities"][options_key(cfg.raw["options"], cfg.schema["options"])]
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,10 @@ STEP = Outcomes(
     ("hyperextension", "a knee bent backwards"),
     ("guard_order", "the domain's exit guard was already past on entry"),
     ("time_limit", "the domain ran past its time limit"),
+    ("zeno", "the step made more transitions than its table allows (max_visits) without reaching the section"),
+    ("undeclared", "the contacts reached a set the model does not declare (a release or touchdown it has no mode for)"),
+    ("inconsistent", "no declared contact set satisfies complementarity after a release or touchdown"),
+    ("ambiguous", "two declared contact sets satisfy complementarity after a release or touchdown"),
     ("solver_failed", "the ODE solver, or the root find of a guard crossing, failed"),
     ("nonfinite", "a NaN or inf appeared"),
 )

@@ -86,7 +86,7 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
     solver = solver.replace(adjoint="forward")
     z0s = np.asarray(z0s, float)
     n, s = z0s.shape
-    k = len(model.domains)
+    k = len(model.domain_names)
     eps = tol * 1e-2
     z = z0s.copy()
     z1, J = np.zeros((n, s)), np.zeros((n, s, s))

@@ -28,7 +28,7 @@ from jaxtyping import Array
 from ..hybrid.graph import HybridModel
 from .fixedpoint import linearise
 from .lyapunov import invariant_radius
-from ..simulate import Solver, sample_domain, sample_mode, step
+from ..simulate import Solver, sample_mode, step
 from ..status import OK
 
 GENERIC = {
@@ -61,8 +61,9 @@ def known_quantities(model: HybridModel) -> dict[str, str]:
 
 
 def failures(model: HybridModel) -> tuple[str, ...]:
-    """The names of the model's failure functions, each once, in domain order."""
-    return tuple(dict.fromkeys(n for d in model.domains for n, _ in d.failures))
+    """The names of the model's failure functions, each once, in the order its mode
+    table checks them."""
+    return model.table.failures
 
 
 def _sampled(S: dict, k: str):
@@ -75,6 +76,32 @@ def _sampled(S: dict, k: str):
 def _least(S: dict, k: str):
     """The least sampled ``k`` over the step (:func:`_sampled`)."""
     return jnp.min(_sampled(S, k))
+
+
+def _visit_samples(model: HybridModel, info, p, solver: Solver, n: int):
+    """:func:`samples` of a graph table: ``{"v<j>": (ts (n,), outputs)}`` for each of
+    its ``T`` visits, every output and every failure margin of the table's modes
+    (each mode checks them all), and ``mode`` and ``valid`` ``(n,)``; a visit that was
+    not made has ``ts`` all at its start (it adds nothing to an integral) and its
+    margins at ``inf`` (nothing to a least value)."""
+    modes = model.table
+    valid = info.modes >= 0
+    ds = jnp.maximum(info.modes, 0)
+    ts = info.t_entry[:, None] + info.durations[:, None] * jnp.linspace(0.0, 1.0, n)[None, :]
+    xs = jax.vmap(lambda d, t0, x, t: sample_mode(modes, d, t0, x, t, p, solver))(ds, info.t_entry, info.x_entry, ts)
+
+    def at(d, t0, x_in, t, x):
+        memory = modes.enter(d, t0, x_in, p)[0]
+        return modes.conditions(d, t, x, memory, p)[1], modes.outputs(d, t, x, memory, p)
+
+    fs, outs = jax.vmap(jax.vmap(at, (None, None, None, 0, 0)))(ds, info.t_entry, info.x_entry, ts, xs)
+    out = {}
+    for j in range(info.modes.shape[0]):
+        o = {k: v[j] for k, v in outs.items()}
+        o.update({f"margin_{f}": jnp.where(valid[j], fs[j, :, i], jnp.inf) for i, f in enumerate(modes.failures)})
+        o.update(mode=jnp.full(n, ds[j]), valid=jnp.full(n, valid[j]))
+        out[f"v{j}"] = (ts[j], o)
+    return out
 
 
 def basin_ingredients(model: HybridModel, z: Array, p, solver: Solver, n: int = 41):
@@ -202,36 +229,29 @@ class _Found(optx.AbstractRootFinder):
         return y, aux, {}
 
 
+def mode_durations(model: HybridModel, info) -> Array:
+    """The time in each mode over the step ``info``, ``(modes,)`` (a cycle: its
+    visits' own durations)."""
+    if model.table.cycle:
+        return info.durations
+    valid = info.modes >= 0
+    k = len(model.domain_names)
+    return jnp.zeros(k).at[jnp.maximum(info.modes, 0)].add(jnp.where(valid, info.durations, 0.0))
+
+
 def samples(model: HybridModel, info, p, solver: Solver, n: int):
-    """``{domain: (ts (n,), outputs dict of (n, ...))}`` along the step ``info``
-    (differentiable: dense solves in forward mode); the outputs include each
-    failure function as ``margin_<name>``."""
-    if model.modes is not None:
-        return _mode_samples(model, info, p, solver, n)
-    out = {}
-    for j, d in enumerate(model.domains[info.first:]):
-        t0, dur = info.t_entry[j], info.durations[j]
-        ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
-        xs = sample_domain(d, t0, info.x_entry[j], ts, p, solver)
-        entry = d.entry(t0, info.x_entry[j], p)
-
-        def outputs(t, x, d=d, entry=entry):
-            o = d.outputs(t, x, entry, p)
-            return {**o, **{f"margin_{n}": f(t, x, entry, p) for n, f in d.failures}}
-
-        out[d.name] = (ts, jax.vmap(outputs)(ts, xs))
-    return out
-
-
-def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
-    """:func:`samples` on a mode table: one dense solve, ``vmap``-ed over the
-    step's domains, and the failure margins and the outputs from the table's
-    conditions and outputs (each traced once, not once per domain)."""
-    modes, first = model.modes, info.first
-    idx = range(first, len(model.domains))
+    """``{mode: (ts (n,), outputs dict of (n, ...))}`` along the step ``info`` of a
+    cycle (differentiable: dense solves in forward mode); the outputs include each
+    failure function of the mode as ``margin_<name>``. One dense solve, ``vmap``-ed
+    over the step's visits, and the failure margins and the outputs from the
+    table's conditions and outputs (each traced once, not once per mode). On a
+    graph table (:func:`_visit_samples`) the keys are the visits."""
+    modes, first = model.table, info.first
+    if not modes.cycle:
+        return _visit_samples(model, info, p, solver, n)
+    idx = range(first, first + info.modes.shape[0])
     ts = info.t_entry[:, None] + info.durations[:, None] * jnp.linspace(0.0, 1.0, n)[None, :]
-    x0 = jnp.stack([modes.pad(info.x_entry[j], i) for j, i in enumerate(idx)])
-    ds = jnp.arange(first, len(model.domains))
+    x0, ds = info.x_entry, jnp.arange(first, first + len(idx))
     dense = jax.vmap(lambda d, t0, x, t: sample_mode(modes, d, t0, x, t, p, solver))
     xs = dense(ds, info.t_entry, x0, ts)  # (k, n, 2N)
 
@@ -242,10 +262,9 @@ def _mode_samples(model: HybridModel, info, p, solver: Solver, n: int):
     fs, outs = jax.vmap(jax.vmap(at, (None, None, None, 0, 0)))(ds, info.t_entry, x0, ts, xs)  # (k, n, ...)
     out = {}
     for j, i in enumerate(idx):
-        d = model.domains[i]
-        o = modes.own_outputs(i, {k: v[j] for k, v in outs.items()})
-        o.update({f"margin_{f}": fs[j, :, modes.failures.index(f)] for f, _ in d.failures})
-        out[d.name] = (ts[j], o)
+        o = modes.own_outputs(i, {k: v[j] for k, v in outs.items()}, p)
+        o.update({f"margin_{f}": fs[j, :, modes.failures.index(f)] for f in modes.mode_failures(i)})
+        out[modes.names[i]] = (ts[j], o)
     return out
 
 
@@ -273,7 +292,7 @@ def quantities(model: HybridModel, z: Array, p, solver: Solver, names: tuple[str
     period = jnp.sum(info.durations)
     length = model.step_length(info, p)
     q = {"period": period, "step_length": length, "speed": length / period}
-    for d, dur in zip(model.domain_names, info.durations):
+    for d, dur in zip(model.domain_names, mode_durations(model, info)):
         q[f"duration_{d}"], q[f"share_{d}"] = dur, dur / period
     extra = {"status": info.status, "next": z1}
     if "basin_radius" in names:

@@ -16,7 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .domain import Domain
+from .domain import Domain, DomainModes
 from .modes import Modes
 
 
@@ -63,18 +63,24 @@ def _level(p):
 
 
 class HybridModel(eqx.Module):
-    """A walker: its cycle of domains, its section, and what plots need.
-    ``weight(p)`` (m g, for the cost of transport) and ``measures`` are optional."""
+    """A walker: its modes (a :class:`Modes` table, or a cycle of :class:`Domain` s,
+    which :attr:`table` makes one), its section, and what plots need. ``weight(p)``
+    (m g, for the cost of transport) and ``measures`` are optional."""
 
     name: str
-    domains: tuple[Domain, ...]
     section: Section
-    skeleton: Callable  # (domain index, x, p) -> (k, 2) polyline, stance contact at 0
+    skeleton: Callable  # (mode index, x, p) -> (k, 2) polyline, stance contact at 0
     advance: Callable  # (StepInfo of a step, p) -> (2,) new stance contact - old one
+    domains: tuple[Domain, ...] = ()
     weight: Callable | None = None  # p -> total weight m g [N]
     measures: Measures | None = None
-    modes: Modes | None = None  # the domains as one table: the step is one small program
+    modes: Modes | None = None  # the walker's own mode table (else its domains')
     ground_slope: Callable = _level  # p -> the ground's slope [rad], descending towards +x (pictures)
+
+    @property
+    def table(self) -> Modes:
+        """What the step map runs: ``modes``, or the domains as a :class:`DomainModes`."""
+        return self.modes if self.modes is not None else DomainModes(self.domains)
 
     def slope(self, p) -> float:
         """The ground's slope under parameters ``p`` [rad] (0: level)."""
@@ -82,7 +88,8 @@ class HybridModel(eqx.Module):
 
     @property
     def domain_names(self) -> tuple[str, ...]:
-        return tuple(d.name for d in self.domains)
+        """The names of the modes (of a cycle: its domains, in order)."""
+        return self.table.names
 
     def step_length(self, info, p):
         """Distance from the old stance contact to the new one over a step."""

@@ -80,6 +80,30 @@ def _source_hash(name: str) -> str:
     return h.hexdigest()[:16]
 
 
+def options_key(options: dict, spec: dict) -> str:
+    """The key of a set of structural options into a schema's per-options entries:
+    the options that differ from their default (the first of their choices in
+    ``spec``), sorted, a switch by its name (``ground_checks``), a choice as
+    ``name=value`` (``contacts=unilateral``); ``""`` for the defaults."""
+    out = []
+    for k in sorted(options):
+        v, default = options[k], spec[k][0]
+        if v != default:
+            out.append(k if v is True else f"{k}={v}")
+    return ",".join(out)
+
+
+def _option_spec(module) -> dict:
+    """``{option: (default, choices...)}`` of a model's ``build``: its ``OPTIONS``, else
+    every argument of ``build`` but ``laws`` a switch (``False, True``)."""
+    declared = getattr(module, "OPTIONS", None)
+    if declared is not None:
+        return {k: tuple(v) for k, v in declared.items()}
+    build = getattr(module, "build", None)
+    names = [n for n in inspect.signature(build).parameters if n != "laws"] if build is not None else []
+    return {n: (False, True) for n in names}
+
+
 def derive(name: str) -> dict:
     """The schema of model ``name``, read off the imported model (imports JAX)."""
     import itertools
@@ -89,14 +113,18 @@ def derive(name: str) -> dict:
 
     module = get(name)
     model = module.MODEL
-    build = getattr(module, "build", None)
-    options = list(inspect.signature(build).parameters) if build is not None else []
-    quantities = {}  # per set of options switched on ("" for none), e.g. "ground_checks"
-    for on in itertools.product((False, True), repeat=len(options)):
-        built = module.build(**dict(zip(options, on))) if options else model
-        quantities[",".join(o for o, v in zip(options, on) if v)] = known_quantities(built)
-    positions = {c for d in model.domains for c in d.coordinates}
+    spec = _option_spec(module)
+    quantities, tables = {}, {}  # per set of options (options_key), e.g. "ground_checks"
+    for values in itertools.product(*spec.values()):
+        options = dict(zip(spec, values))
+        built = module.build(**options) if spec else model
+        key = options_key(options, spec)
+        quantities[key] = known_quantities(built)
+        tables[key] = [[n, list(cs)] for n, cs in zip(built.table.names, built.table.coordinates)]
+    table = model.table
+    positions = {c for cs in table.coordinates for c in cs}
     plain = lambda v: None if v is None else float(v)  # noqa: E731
+    laws = module.law_choices() if hasattr(module, "law_choices") else {}
     return {
         "source": _source_hash(name),
         "params": {n: {"default": float(s["default"]), "doc": s["doc"], "lo": plain(s["lo"]),
@@ -106,9 +134,11 @@ def derive(name: str) -> dict:
         "section": list(model.section.coordinates),
         "angles": [c for c in model.section.coordinates if c in positions],
         "guess": {n: float(module.GUESS[n]) for n in model.section.coordinates},
-        "domains": [[d.name, list(d.coordinates)] for d in model.domains],
-        "options": options,
+        "domains": [[n, list(cs)] for n, cs in zip(table.names, table.coordinates)],
+        "options": {k: list(v) for k, v in spec.items()},
+        "tables": tables,
         "quantities": quantities,
+        "laws": laws,
     }
 
 
@@ -124,9 +154,11 @@ def _committed() -> dict:
 def schema(name: str) -> dict:
     """``{"params": {field: {default, doc, lo, hi, open_lo}}, "section": [...],
     "angles": [...], "guess": {...}, "domains": [[name, [coordinates]], ...],
-    "options": [...], "quantities": {"opt1,opt2": {quantity: doc}}}`` of model
-    ``name`` (``ValueError`` if there is none); ``quantities`` is keyed by the
-    options switched on, ``""`` for none."""
+    "options": {option: [default, choices...]}, "tables": {key: [[mode, [coordinates]],
+    ...]}, "quantities": {key: {quantity: doc}}, "laws": {contacts: {mode: {"default":
+    [...], "allowed": [...]}}}}`` of model ``name`` (``ValueError`` if there is none);
+    ``tables`` and ``quantities`` are keyed by :func:`options_key`, ``""`` for the
+    defaults."""
     if name.endswith(".py"):  # a model of one's own: read off the model (imports JAX)
         return derive(name)
     if name not in NAMES:

@@ -140,6 +140,6 @@ MODEL = HybridModel(
         lambda x, p: x[jnp.array([0, 2, 3])],
     ),
     skeleton=_skeleton,
-    advance=lambda info, p: _foot(info.x_exit[-1], p),
+    advance=lambda info, p: _foot(info.x_exit[-1][jnp.array([0, 1, 3, 4])], p),  # the locked domain's state, unpadded
     weight=lambda p: jnp.sum(_masses(p)) * p.g,
 )

@@ -1,104 +1,89 @@
 """Biped with locking knees and feet (the paper: "2D Bipedal Walking with Knees and
-Feet: A Hybrid Control Approach"). What the paper leaves open is fixed here.
+Feet: A Hybrid Control Approach"). What the paper leaves open is fixed here; the
+modes, their constraints, laws and transitions are the tables below
+(``docs/model.md`` says it in prose).
 
 Frame: x forward, y up, ground y = 0. Angles are absolute from the upward
 vertical, positive clockwise; leg links point ankle -> knee -> hip on both legs;
 a foot at angle ``thf`` has forward axis ``d = -e(thf)`` (heel -> toe) and up axis
 ``n = e(thf + pi/2)``; flat is ``thf = -pi/2``.
 
-One kinematic chain serves every domain: six link angles
+One kinematic chain serves every mode (:data:`CHAIN`): six link angles
 ``a = (sf, sc, sth, nst, nsc, nsf)`` (stance foot, stance calf, stance thigh,
 swing thigh, swing calf, swing foot) and a *root*, the stance-foot point placed at
-the origin (``"heel"`` or ``"toe"``). Each domain is a map from its coordinates to
-``a`` (a locked knee copies one angle to thigh and calf; a flat stance foot is
-``sf = -pi/2``) plus its root:
+the origin (heel or toe). A mode's :class:`~jaxwalk.hybrid.chain.Chart` maps its
+coordinates to ``a`` (a locked knee copies one angle to thigh and calf; a flat
+stance foot is ``sf = -pi/2``).
 
-======  ===============================  ======  ==========================
-domain  coordinates                      root    enforced constraint
-======  ===============================  ======  ==========================
-kl      (th_st, th_nst, th_nsc, th_nsf)  heel    none (stance foot flat)
-hl      (th_sf, th_st, th_nst, th_nsf)   toe     stance heel height
-hs      (th_sf, th_st, th_nst, th_nsf)   toe     none
-ts      (th_sf, th_st, th_nst, th_nsc,   heel    swing toe (x, y)
+Inputs (torques at relative joints, in this order in every mode; a locked knee's
+column of ``B`` is zero): stance ankle ``calf - foot``, hip ``swing thigh - stance
+thigh``, swing knee ``calf - thigh``, swing ankle ``calf - foot``.
+
+**The paper's cycle** (``contacts = "paper"``, :func:`build`), ``ORDER = (hl, hs,
+ts, tl, kl)`` so that the Poincare section is kl's knee-lock guard:
+
+======  ===============================  ====  ===============  =========================
+mode    coordinates                      root  held rows        guard (edge)
+======  ===============================  ====  ===============  =========================
+hl      (th_sf, th_st, th_nst, th_nsf)   toe   stance heel y    lambda_heel = 0
+hs      (th_sf, th_st, th_nst, th_nsf)   toe   -                swing heel height = 0
+ts      (th_sf, th_st, th_nst, th_nsc,   heel  swing toe x, y   stance toe height = 0
          th_nsf)
-tl      (th_st, th_nst, th_nsc, th_nsf)  heel    swing toe (x, y)
-======  ===============================  ======  ==========================
+tl      (th_st, th_nst, th_nsc, th_nsf)  heel  swing toe x, y   lambda_toe_y = 0
+kl      (th_st, th_nst, th_nsc, th_nsf)  heel  -                knee angle = 0 (section)
+======  ===============================  ====  ===============  =========================
 
-Guards: kl knee-lock ``th_nsc - th_nst``; hl ``lambda_heel``; hs swing heel
-height; ts stance toe height; tl ``lambda_toe_y``. Resets: kl plastic knee
-impact (``E = dh/dq``) then drop ``th_nsc``, add ``th_sf = -pi/2, thd_sf = 0``;
-hl identity; hs embed ``iota_hs`` (the back knee unlocks), impact of the swing
-heel in the 5-coordinate model rooted at the back toe, leg swap ``J = antidiag``;
-ts impact ``E = d(stance toe y, swing toe x, swing toe y)/dq`` then drop
-``th_sf``; tl identity.
+Impacts: kl's plastic knee impact (``E = dh/dq``) in kl coordinates, then hl's
+(``th_sf = -pi/2``); hs: ``iota_hs`` (the back knee unlocks), the swing heel's
+impact in the 5-coordinate model rooted at the back toe, the leg swap; ts:
+``E = d(stance toe y, swing toe x, swing toe y)/dq``, then ``th_sf`` dropped; hl
+and tl: identity.
 
-Inputs (torques at relative joints, in this order where they exist): stance
-ankle ``calf - foot``, hip ``swing thigh - stance thigh``, swing knee
-``calf - thigh``, swing ankle ``calf - foot``. Control per domain (paper section
-V) from :mod:`jaxwalk.control`: kl spring-damper + controlled symmetries +
-scuffing prevention; hl spring-damper + controlled symmetries on
-``(th_st, th_nst, th_nsf)`` + lambda-zeroing (stance ankle, ``lambda_heel``);
-hs spring-damper + lambda-zeroing (stance ankle, virtual ``lambda_heel``,
-``lambda_0 = 0``); ts spring-damper + lambda-zeroing (swing ankle,
-``lambda_toe_y``); tl spring-damper + partial controlled symmetries (first 3
-coordinates) + lambda-zeroing (swing ankle, ``lambda_toe_y``).
+**Laws** (paper section V, :mod:`jaxwalk.control`): spring-dampers at both ankles
+in every mode; controlled symmetries in kl (full), hl (on ``th_st, th_nst,
+th_nsf`` with the stance ankle, hip and swing ankle: the heel row holds
+``th_sf``) and tl (partial, the first three coordinates); scuffing prevention in
+kl; lambda-zeroing in hl (stance ankle, ``lambda_heel``), hs (stance ankle, the
+virtual ``lambda_heel``, from 0), ts and tl (swing ankle, ``lambda_toe_y``). The
+lambda law in mode X drives its multiplier along ``lambda_0 - a_X (t - t0) - b_X
+(s - s0)``, ``s`` the hip's forward position over the mode's stance root:
+``b_X = 0`` (the default) is the paper's ramp in time, ``a_X = 0`` with ``b_X !=
+0`` the time-independent law. ``dtheta0_stance`` (default 0) shifts the stance
+ankle's rest angle alone.
 
-The lambda law in domain X drives its multiplier along ``lambda_0 - a_X (t - t0) -
-b_X (s - s0)``, ``s`` the hip's forward position over the domain's stance root and
-``s0`` its value at entry. ``b_X = 0`` (the default) is the paper's ramp in time;
-``a_X = 0`` with ``b_X != 0`` is the time-independent law (no clock: the
-multiplier guards of hl and tl fire when the hip has moved ``lambda_0 / b_X``).
-A config chooses per domain by the two rates.
+**Ground reactions** (outputs, and failures): the total ground force on the robot
+is ``sum m_i (a_i + g y)`` and its moment about the origin ``sum r_i x m_i (a_i +
+g y)`` (point masses, no link inertia); less the held swing toe's it is the stance
+foot's, whose centre of pressure on ``y = 0`` is ``moment / normal``.
 
-The spring-dampers act at both ankles with one rest angle ``theta0`` (the paper's);
-``dtheta0_stance`` (default 0) shifts the stance ankle's alone, a design variable
-for the stance-ankle torque that the foot must hold.
-
-Ground reactions (diagnostic outputs, and failures): the total ground force on
-the robot is ``sum m_i (a_i + g y)`` and its moment about the origin
-``sum r_i x m_i (a_i + g y)`` (point masses, no link inertia); subtracting the
-enforced constraint forces (swing toe in ts, tl) leaves the stance foot's
-reaction, whose centre of pressure on ``y = 0`` is ``moment / normal``.
-
-Failures (every domain): ``fall`` (hip below ``fall_height * l``), ``scuff`` (a
+Failures (every mode): ``fall`` (hip below ``fall_height * l``), ``scuff`` (a
 free toe or heel below the ground), ``contact_pull`` (the stance foot's total
 normal force, and in ts the held toe's, below zero); ``hyperextension`` (ts, tl:
-swing knee past straight; it unlocks straight at heel strike, so its margin, the
-least sample after entry, reads the knee's bending rate at unlock times ts's
-duration / (n - 1)). ``build(ground_checks=True)`` adds ``slip`` and
-``tip`` (centre of pressure off a flat stance foot in kl, hl, tl; in hl this is
-the pinned toe having to pull).
+swing knee past straight). ``build(ground_checks=True)`` adds ``slip`` and ``tip``
+(centre of pressure off a flat stance foot in kl, hl, tl; in hl this is the
+pinned toe having to pull).
 
-``MODEL.domains = (hl, hs, ts, tl, kl)``: the Poincare section is kl's knee-lock
-guard, ``z = (th_st, th_nst, th_nsf, thd_st, thd_nst, thd_nsc, thd_nsf)``
-(``th_nsc = th_nst`` there). :func:`advance` (new stance heel - old one) reads
-the heel-strike state from the step's ``StepInfo``.
-
-``MODEL.modes`` (:class:`Cycle`) is the same robot once more, as one mode table
-over the six link angles (:mod:`jaxwalk.hybrid.modes`): what the step map runs.
-The per-domain definitions above are its readable specification, and
-``tests/test_modes.py`` holds the two equal.
+The section: kl's knee-lock guard, ``z = (th_st, th_nst, th_nsf, thd_st, thd_nst,
+thd_nsc, thd_nsf)`` (``th_nsc = th_nst`` there). :func:`advance` (new stance heel -
+old one) reads the heel-strike state from the step's log.
 """
+
+import functools
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import linalg
-from ..control import (
-    Control,
-    ControlledSymmetries,
-    LambdaZeroing,
-    PartialControlledSymmetries,
-    ScuffingPrevention,
-    SpringDamper,
-)
-from ..hybrid import (HybridModel, Measures, Mechanics, Modes, Section, coordinate_map, impact_reset,
-                      mechanical, plastic_impact, softmin)
-from ..hybrid.domain import closed_loop, split
-from ..mechanics import PointMasses, point_mass_terms, point_velocity_derivative, unit
+from ..control import (LambdaZeroing, PartialControlledSymmetries, SaturatedAnkle, ScuffingPrevention, SpringDamper,
+                       multipliers)
+from ..hybrid import HybridModel, Measures, Section, contacts, impact_reset, softmin
+from ..hybrid.chain import Chain, Chart, Impact, Mode, angles_of, compile, constant_B, reaction, virtual_work
+from ..hybrid.contacts import Edge, Unilateral
+from ..mechanics import unit
 from ..params import fall_height, gravity, mass, param, small_angle
+from ..status import OK
 
 HALF_PI = jnp.pi / 2
 
@@ -136,7 +121,10 @@ class Params(eqx.Module):
     lambda_zeroing: float = param(1.0, "lambda-zeroing switch (1 on, 0 off)", lo=0.0, hi=1.0, open_lo=False,
                                   tunable=False)
     fall_height: float = fall_height()
-    mu: float = param(0.8, "friction coefficient (the 'slip' failure of build(ground_checks=True))", lo=0.0, hi=10.0)
+    mu: float = param(0.8, "friction coefficient (the 'slip' failure: unilateral contacts, or ground_checks)",
+                      lo=0.0, hi=10.0)
+    sole_margin: float = param(0.01, "the saturated stance-ankle law keeps the centre of pressure this far inside "
+                               "the heel and the toe [m]", lo=0.0, hi=1.0, open_lo=False)
 
 
 # The paper's initial condition in kl and its fixed point on the knee-lock guard.
@@ -155,7 +143,7 @@ def _foot_axes(th):
     return -unit(th), unit(th + HALF_PI)
 
 
-def chain(a, root: str, p) -> dict:
+def chain(a, root, p) -> dict:
     """Every point of the robot for link angles ``a = (sf, sc, sth, nst, nsc, nsf)``,
     with the stance ``root`` (``"heel"`` or ``"toe"``, or a boolean: heel) at the origin. Keys: the
     landmarks ``hip, s_knee, s_ankle, s_heel, s_toe, ns_knee, ns_ankle, ns_heel,
@@ -200,350 +188,438 @@ def chain(a, root: str, p) -> dict:
     return out
 
 
-def _flat(q):
-    return jnp.full_like(q[0], -HALF_PI)
-
-
-# Each domain's coordinates -> the six link angles, and its root.
-_ANGLES = {
-    # (st, nst, nsc, nsf), stance foot flat
-    "kl": (lambda q: jnp.stack([_flat(q), q[0], q[0], q[1], q[2], q[3]]), "heel"),
-    # (sf, st, nst, nsf), both knees locked
-    "hl": (lambda q: jnp.stack([q[0], q[1], q[1], q[2], q[2], q[3]]), "toe"),
-    # (sf, st, nst, nsc, nsf)
-    "ts": (lambda q: jnp.stack([q[0], q[1], q[1], q[2], q[3], q[4]]), "heel"),
-    # the heel-strike impact model: (sf, sc, sth, nst, nsf), back knee free, swing knee locked
-    "hs_impact": (lambda q: jnp.stack([q[0], q[1], q[2], q[3], q[3], q[4]]), "toe"),
-}
-_ANGLES["hs"] = _ANGLES["hl"]
-_ANGLES["tl"] = _ANGLES["kl"]
-
-
-def frame(name: str, q, p) -> dict:
-    """:func:`chain` for domain ``name``'s coordinates ``q``."""
-    angles, root = _ANGLES[name]
-    return chain(angles(q), root, p)
-
-
 def _masses(p):
     return jnp.stack([p.M, p.m_t, p.m_c, p.m_f, p.m_t, p.m_c, p.m_f])
 
 
-def _lagrangian(name):
-    return PointMasses(lambda q, p: frame(name, q, p)["masses"], _masses, lambda p: p.g)
+INPUTS = ("stance_ankle", "hip", "knee", "swing_ankle")
 
 
-LAGRANGIANS = {name: _lagrangian(name) for name in ("kl", "hl", "ts", "hs_impact")}
-LAGRANGIANS["hs"] = LAGRANGIANS["hl"]
-LAGRANGIANS["tl"] = LAGRANGIANS["kl"]
+def relative(a):
+    """The inputs' relative angles ``(4,)`` of the link angles: (stance ankle, hip,
+    knee, swing ankle)."""
+    return jnp.stack([a[1] - a[0], a[3] - a[2], a[4] - a[3], a[4] - a[5]])
 
-_JOINT_NAMES = {
-    "kl": ("stance_ankle", "hip", "knee", "swing_ankle"),
-    "hl": ("stance_ankle", "hip", "swing_ankle"),
-    "hs": ("stance_ankle", "hip", "swing_ankle"),
-    "ts": ("stance_ankle", "hip", "knee", "swing_ankle"),
-    "tl": ("stance_ankle", "hip", "knee", "swing_ankle"),
+
+# contact rows a mode may hold with a multiplier: stance heel y, swing toe x, y
+ROWS = (("s_heel", 1), ("ns_toe", 0), ("ns_toe", 1))
+CHAIN = Chain(chain, _masses, lambda p: p.g, relative, ROWS, fixed=-HALF_PI)
+HEEL, TOE = True, False
+
+# ---------------------------------------------------------------- the paper's modes
+
+# link angles (sf, sc, sth, nst, nsc, nsf) <- coordinates; -1: the flat foot
+KL = Chart(("th_st", "th_nst", "th_nsc", "th_nsf"), (-1, 0, 0, 1, 2, 3), HEEL)
+HL = Chart(("th_sf", "th_st", "th_nst", "th_nsf"), (0, 1, 1, 2, 2, 3), TOE)
+TS = Chart(("th_sf", "th_st", "th_nst", "th_nsc", "th_nsf"), (0, 1, 1, 2, 3, 4), HEEL)
+HS_IMPACT = Chart(("th_sf", "th_sc", "th_sth", "th_nst", "th_nsf"), (0, 1, 2, 3, 3, 4), TOE)  # back knee free
+_N = 5  # coordinates of the largest mode (ts)
+
+ORDER = ("hl", "hs", "ts", "tl", "kl")
+CHARTS = {"hl": HL, "hs": HL, "ts": TS, "tl": KL, "kl": KL}
+COORDINATES = {n: c.coordinates for n, c in CHARTS.items()}
+HELD = {"hl": (1, 0, 0), "hs": (0, 0, 0), "ts": (0, 1, 1), "tl": (0, 1, 1), "kl": (0, 0, 0)}
+FLAT_FOOT = ("kl", "hl", "tl")  # the modes whose stance sole lies on the ground (hl: held by the heel row)
+
+# The inputs each mode's own outputs list (a locked knee has none).
+_JOINT_NAMES = {n: tuple(j for j in INPUTS if j != "knee" or n in ("kl", "ts", "tl")) for n in ORDER}
+
+# Controlled symmetries per mode: the coordinates shaped and the inputs that shape them.
+SYMMETRIES = {"kl": ((0, 1, 2, 3), (0, 1, 2, 3)), "hl": ((1, 2, 3), (0, 1, 3)), "tl": ((0, 1, 2), (0, 1, 2)),
+              "hs": ((), ()), "ts": ((), ())}
+# lambda-zeroing per mode: (input, the row its multiplier is, the rows of that
+# multiplier (virtual where the mode holds none: hs), from zero); kl: none
+LAMBDA = {"hl": (0, 0, (1, 0, 0), False), "hs": (0, 0, (1, 0, 0), True), "ts": (3, 2, (0, 1, 1), False),
+          "tl": (3, 2, (0, 1, 1), False)}
+SCUFF_SIGN = 1.0  # a positive swing-ankle torque dorsiflexes: lifts the toe of a foot near flat
+
+# The impact out of each mode: embed (the coordinate each impact coordinate copies),
+# the impact model's chart, which impact rows (kappa: knee, swing heel x, y, stance
+# toe y, swing toe x, y) take an impulse, project (-1: the flat foot, -2: none).
+IMPACTS = {
+    "hl": Impact((0, 1, 2, 3, 4), HL, (0,) * 6, (0, 1, 2, 3, -2)),
+    "hs": Impact((0, 1, 1, 2, 3), HS_IMPACT, (0, 1, 1, 0, 0, 0), (4, 3, 2, 1, 0)),
+    "ts": Impact((0, 1, 2, 3, 4), TS, (0, 0, 0, 1, 1, 1), (1, 2, 3, 4, -2)),
+    "tl": Impact((0, 1, 2, 3, 4), KL, (0,) * 6, (0, 1, 2, 3, -2)),
+    "kl": Impact((0, 1, 2, 3, 4), KL, (1, 0, 0, 0, 0, 0), (-1, 0, 1, 3, -2)),
 }
+GUARDS = ("knee", "lambda_heel", "swing_heel_height", "stance_toe_height", "lambda_toe_y")
+GUARD = {"hl": "lambda_heel", "hs": "swing_heel_height", "ts": "stance_toe_height", "tl": "lambda_toe_y", "kl": "knee"}
+# free foot points that must stay above the ground (swing toe, swing heel, stance heel)
+SCUFF_POINTS = {"hl": (1, 1, 0), "hs": (1, 0, 1), "ts": (0, 1, 0), "tl": (0, 1, 0), "kl": (1, 1, 0)}
+FAILURES = ("fall", "scuff", "contact_pull", "hyperextension", "slip", "tip")
 
 
-def _relative(a):
-    return {
-        "stance_ankle": a[1] - a[0],
-        "hip": a[3] - a[2],
-        "knee": a[4] - a[3],
-        "swing_ankle": a[4] - a[5],
-    }
+class Spec(NamedTuple):
+    """What a table of modes declares besides its modes' charts: for each mode its
+    rows held (over ``chain.rows``), the paper mode whose laws it takes (``like``),
+    the coordinates and inputs of its controlled symmetries, its lambda law
+    ``(input, the row whose multiplier it drives, that multiplier's rows, from
+    zero)`` (none where the multiplier does not exist)."""
+
+    modes: tuple
+    charts: dict
+    held: dict
+    like: dict
+    symmetries: dict
+    lambdas: dict
+    chain: Chain
 
 
-def joints(name: str):
-    """``(q, p) -> (m,)``: domain ``name``'s actuated relative angles (B = d/dq^T)."""
-    angles = _ANGLES[name][0]
-
-    def phi(q, p):
-        rel = _relative(angles(q))
-        return jnp.stack([rel[j] for j in _JOINT_NAMES[name]])
-
-    return phi
+PAPER = Spec(ORDER, CHARTS, HELD, {m: m for m in ORDER}, SYMMETRIES, LAMBDA, CHAIN)
+LAWS = ("spring_damper", "symmetries", "scuffing", "lambda_zeroing", "saturated_ankle")
 
 
-def _point(name, key, axis=None):
-    def f(q, p):
-        v = frame(name, q, p)[key]
-        return v if axis is None else v[axis]
-
-    return f
-
-
-heel_height_hl = lambda q, p: frame("hl", q, p)["s_heel"][1:2]  # eta_hl, (1,)
-swing_toe_ts = _point("ts", "ns_toe")  # eta_ts, (2,)
-swing_toe_tl = _point("tl", "ns_toe")  # eta_tl, (2,)
-
-MECHANICS = {
-    "kl": Mechanics(LAGRANGIANS["kl"], joints("kl")),
-    "hl": Mechanics(LAGRANGIANS["hl"], joints("hl"), heel_height_hl),
-    "hs": Mechanics(LAGRANGIANS["hs"], joints("hs")),
-    "ts": Mechanics(LAGRANGIANS["ts"], joints("ts"), swing_toe_ts),
-    "tl": Mechanics(LAGRANGIANS["tl"], joints("tl"), swing_toe_tl),
-}
-
-# ---------------------------------------------------------------- control (section V)
-
-# Positive swing-ankle torque dorsiflexes (calf - foot grows, the foot angle falls),
-# which lifts the toe of a foot near flat: d toe_y / d th_nsf = r_a cos + r_t sin < 0.
-SCUFF_SIGN = 1.0
-
-# The lambda law's phase in each domain: the hip's forward position over the
-# domain's stance root (toe in hl, hs; heel in ts, tl), which grows monotonically
-# while the robot walks forward.
-PHASE_RATES = {n: f"b_{n}" for n in ("hl", "hs", "ts", "tl")}
+def default_laws(spec: Spec) -> dict:
+    """Each mode's laws by name: the paper's section V for the paper mode it is like
+    (kl: spring-dampers, controlled symmetries, scuffing prevention; hl and tl:
+    spring-dampers, controlled symmetries, lambda-zeroing; hs and ts: spring-dampers,
+    lambda-zeroing), each where the mode has it (symmetries on some coordinates,
+    a lambda law's multiplier)."""
+    out = {}
+    for m in spec.modes:
+        like = spec.like[m]
+        names = ("spring_damper",) + (("symmetries",) if like in ("kl", "hl", "tl") and spec.symmetries[m][0] else ())
+        names += (("scuffing",) if like == "kl" else ()) + (("lambda_zeroing",) if m in spec.lambdas else ())
+        out[m] = names
+    return out
 
 
-def _lz(name, **kw):
-    return LambdaZeroing(rate=f"a_{name}", phase=_point(name, "hip", 0), phase_rate=PHASE_RATES[name], **kw)
+def _laws(spec: Spec, name: str, laws: dict):
+    """Mode ``name``'s laws and corrections, configured for its chart; ``laws`` is
+    every mode's law names (the table has a slot for a law some mode uses)."""
+    own, R, n = laws[name], len(spec.chain.rows), len(spec.modes)
+    B = constant_B(spec.chain, spec.charts[name], _N)
+    coords, inputs = spec.symmetries[name] if "symmetries" in own else ((), ())
+    j, c, rows, zero = spec.lambdas[name] if "lambda_zeroing" in own else (0, 0, (0,) * R, False)
+    onehot = lambda i, k: np.eye(k)[i]  # noqa: E731
+    lam = lambda m: "lambda_zeroing" in laws[m]  # noqa: E731
+    lz = LambdaZeroing(np.asarray("lambda_zeroing" in own), onehot(j, 4), onehot(c, R), np.asarray(rows, bool),
+                       onehot(spec.modes.index(name), n), np.asarray(zero),
+                       tuple(f"a_{spec.like[m]}" if lam(m) else None for m in spec.modes),
+                       tuple(f"b_{spec.like[m]}" if lam(m) else None for m in spec.modes))
+    every = all("spring_damper" in v for v in laws.values())
+    law = (SpringDamper((0, 3), 4, offsets=("dtheta0_stance",), on=None if every else np.asarray("spring_damper" in own)),
+           PartialControlledSymmetries.of(B, coords, inputs),
+           ScuffingPrevention(np.asarray("scuffing" in own), "ns_toe", 3, 4, SCUFF_SIGN))
+    corrections = (lz,)
+    if any("saturated_ankle" in v for v in laws.values()):  # a slot only where some mode has it
+        off = np.asarray([pt.startswith("ns_") for pt, _ in spec.chain.rows])
+        corrections += (SaturatedAnkle(np.asarray("saturated_ankle" in own), off,
+                                       functools.partial(reaction, spec.chain)),)
+    return law, corrections
 
 
-STANCE_REST = ("dtheta0_stance",)  # the spring-dampers act at (stance ankle, swing ankle)
-
-CONTROLS = {
-    "kl": Control(
-        (
-            SpringDamper(joints("kl"), (0, 3), offsets=STANCE_REST),
-            ControlledSymmetries(LAGRANGIANS["kl"]),
-            ScuffingPrevention(_point("kl", "ns_toe", 1), joint=3, sign=SCUFF_SIGN),
-        )
-    ),
-    "hl": Control(
-        (
-            SpringDamper(joints("hl"), (0, 2), offsets=STANCE_REST),
-            PartialControlledSymmetries(LAGRANGIANS["hl"], coordinates=(1, 2, 3), inputs=(0, 1, 2)),
-        ),
-        _lz("hl", joint=0, component=0),
-    ),
-    "hs": Control(
-        (SpringDamper(joints("hs"), (0, 2), offsets=STANCE_REST),),
-        _lz("hs", joint=0, component=0, constraint=heel_height_hl, from_zero=True),
-    ),
-    "ts": Control((SpringDamper(joints("ts"), (0, 3), offsets=STANCE_REST),), _lz("ts", joint=3, component=1)),
-    "tl": Control(
-        (
-            SpringDamper(joints("tl"), (0, 3), offsets=STANCE_REST),
-            PartialControlledSymmetries(LAGRANGIANS["tl"], coordinates=(0, 1, 2), inputs=(0, 1, 2)),
-        ),
-        _lz("tl", joint=3, component=1),
-    ),
-}
+def _failing(name, ground_checks):
+    return ("fall", "scuff", "contact_pull") + (("hyperextension",) if name in ("ts", "tl") else ()) + \
+        (("slip",) + (("tip",) if name in FLAT_FOOT else ()) if ground_checks else ())
 
 
-def solve(name: str, t, x, entry, p):
-    """``(dyn, u, qdd, lambda)`` of domain ``name`` at ``(t, x)`` under its control."""
-    return closed_loop(MECHANICS[name], CONTROLS[name])(t, x, entry, p)
+def _paper_mode(name, ground_checks, laws):
+    law, corrections = _laws(PAPER, name, laws)
+    failing = _failing(name, ground_checks)
+    _, c, rows, _ = LAMBDA[name] if "lambda_zeroing" in laws[name] else (0, 0, (0, 0, 0), False)
+    columns = dict(guard_sel=np.eye(len(GUARDS))[GUARDS.index(GUARD[name])], points=SCUFF_POINTS[name],
+                   cp_toe=name == "ts", failing=[f in failing for f in FAILURES],
+                   foot_flat=float(name in FLAT_FOOT), lz_sel=np.eye(3)[c], lz_rows=np.asarray(rows, bool))
+    return Mode(name, CHARTS[name], tuple(bool(h) for h in HELD[name]), law, corrections,
+                tuple(f for f in FAILURES if f in failing), columns, IMPACTS[name])
 
 
-# ---------------------------------------------------------------- ground reactions
+# ---------------------------------------------------------------- conditions and outputs
 
 
 def _cross(r, f):
     return r[..., 0] * f[..., 1] - r[..., 1] * f[..., 0]  # counter-clockwise moment
 
 
-def reactions(name: str, dyn, qdd, lam, p) -> dict:
-    """Ground reactions at the stance foot (and the held swing toe in ts, tl), from
-    the domain's :class:`Manipulator` ``dyn`` (of :class:`PointMasses`) and its ``qdd``, ``lambda``.
+def _stance_reaction(dyn, qdd, lam, p):
+    """``(force (2,), moment about the origin, toe force (2,))``: the ground's on the
+    stance foot (all ground force less the held swing toe's, 0 where it is free),
+    from the point masses' momentum balance."""
+    J, Jdqd, m = dyn.extras
+    f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
+    toe = lam[1:]
+    return f.sum(0) - toe, _cross(dyn.points["masses"], f).sum() - _cross(dyn.points["ns_toe"], toe), toe
 
-    ``stance_force`` (2,) and ``stance_moment`` (about the origin, counter-clockwise)
-    of the ground on the stance foot; ``cop`` its centre of pressure on y = 0
-    (x, metres from the origin); ``x_heel``, ``x_toe`` the stance heel and toe x;
-    ``toe_force`` (2,) at the swing toe (zero where it is free); ``heel_normal``
-    (hl: the heel multiplier, else 0) and ``point_normal`` (the pinned stance point:
-    toe in hl, hs; heel in ts; whole foot in kl, tl)."""
-    pts = frame(name, dyn.q, p)
-    J, Jdqd, m = dyn.extras  # of PointMasses: stacked mass Jacobian, Jdot qd, masses
-    acc = (J @ qdd + Jdqd).reshape(-1, 2)
-    f = m.reshape(-1, 2) * (acc + jnp.stack([0.0, p.g]))
-    F, Mo = f.sum(0), _cross(pts["masses"], f).sum()
-    toe = lam if name in ("ts", "tl") else jnp.zeros(2)
-    F_st = F - toe
-    M_st = Mo - _cross(pts["ns_toe"], toe)
-    heel = lam[0] if name == "hl" else jnp.zeros(())
+
+def _conditions(dyn, u, qdd, lam, p):
+    """The paper's guard (one edge) and failures of a mode (``FAILURES`` order, 1
+    where the mode checks none)."""
+    r, pts = dyn.row, dyn.points
+    a = angles_of(r["angles"], dyn.q, CHAIN.fixed)
+    knee = a[4] - a[3]
+    guard = jnp.stack([knee, lam[0], pts["ns_heel"][1], pts["s_toe"][1], lam[2]]) @ r["guard_sel"]
+    F, Mst, toe = _stance_reaction(dyn, qdd, lam, p)
+    heights = jnp.stack([pts["ns_toe"][1], pts["ns_heel"][1], pts["s_heel"][1]])
+    held_toe = r["held"][2]
+    n = r["failing"].shape[0]
+    values = jnp.stack([
+        pts["hip"][1] - p.fall_height * p.l,
+        jnp.min(jnp.where(r["points"], heights, jnp.inf)),
+        jnp.where(r["cp_toe"], jnp.minimum(F[1], toe[1]), F[1]),
+        knee,
+        jnp.where(held_toe, jnp.minimum(p.mu * F[1] - jnp.abs(F[0]), p.mu * toe[1] - jnp.abs(toe[0])),
+                  p.mu * F[1] - jnp.abs(F[0])),
+        jnp.minimum(Mst - pts["s_heel"][0] * F[1], pts["s_toe"][0] * F[1] - Mst) / p.l,
+    ])[:n]
+    return guard[None], jnp.where(r["failing"], values, 1.0)
+
+
+def _outputs(dyn, u, qdd, lam, p):
+    """Every mode's outputs: the inputs, multipliers, energy and power, and the
+    ground reactions (``stance_normal``, ``stance_friction``, ``stance_cop`` (m ahead
+    of the heel), ``point_normal`` (the pinned point's), ``heel_normal``,
+    ``virtual_heel`` (hs's lambda law multiplier), the held swing toe's)."""
+    r, pts, qd = dyn.row, dyn.points, dyn.qd
+    J, _, m = dyn.extras
+    masses = m[::2]
+    F, moment, toe = _stance_reaction(dyn, qdd, lam, p)
+    heel = lam[0]  # 0 where free
+    rates = dyn.B.T @ qd
+    v = (J @ qd).reshape(-1, 2)
+    f_final = dyn.Minvh - dyn.MinvB @ u  # the lambda law's multiplier at the input applied
+    virtual = r["lz_sel"] @ multipliers(dyn, (f_final[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
     return {
-        "stance_force": F_st,
-        "stance_moment": M_st,
-        "cop": M_st / F_st[1],
-        "x_heel": pts["s_heel"][0],
-        "x_toe": pts["s_toe"][0],
-        "toe_force": toe,
-        "heel_normal": heel,
-        "point_normal": F_st[1] - heel,
+        "u": u, "lambda": lam, "power": u @ rates, "joint_power": u * rates,
+        "energy": 0.5 * jnp.sum(masses * jnp.sum(v**2, axis=-1)) + p.g * jnp.sum(masses * pts["masses"][:, 1]),
+        "stance_normal": F[1], "stance_friction": jnp.abs(F[0]) / F[1],
+        "stance_cop": moment / F[1] - pts["s_heel"][0],
+        "foot_flat": r["foot_flat"], "sole_length": p.r_h + p.r_t, "friction_limit": p.mu,
+        "point_normal": F[1] - heel, "hip_height": pts["hip"][1], "swing_toe_height": pts["ns_toe"][1],
+        "swing_heel_height": pts["ns_heel"][1], "heel_normal": heel, "virtual_heel": virtual,
+        "swing_toe_normal": toe[1], "swing_toe_friction": jnp.abs(toe[0]) / toe[1],
     }
 
 
-FLAT_FOOT = ("kl", "hl", "tl")  # the domains whose stance sole lies on the ground (hl: held by the heel row)
+_SWING_TOE = ("swing_toe_normal", "swing_toe_friction")
+_OWN = ("heel_normal", "virtual_heel") + _SWING_TOE  # outputs of some modes only
 
 
-def _diagnostics(name):
-    def diagnostics(t, x, entry, p, dyn, u, qdd, lam):
-        r = reactions(name, dyn, qdd, lam, p)
-        pts = frame(name, split(x)[0], p)
-        F = r["stance_force"]
-        out = {
-            "stance_normal": F[1],
-            "stance_friction": jnp.abs(F[0]) / F[1],
-            # centre of pressure, metres ahead of the stance heel's x; on the foot
-            # iff 0 <= cop <= r_h + r_t (meaningful where the foot is flat)
-            "stance_cop": r["cop"] - r["x_heel"],
-            "foot_flat": jnp.asarray(float(name in FLAT_FOOT)),  # 1: the stance sole on the ground
-            "sole_length": p.r_h + p.r_t,  # heel to toe [m]
-            "friction_limit": p.mu,
-            "point_normal": r["point_normal"],
-            "hip_height": pts["hip"][1],
-            "swing_toe_height": pts["ns_toe"][1],
-            "swing_heel_height": pts["ns_heel"][1],
-        }
-        if name == "hl":
-            out["heel_normal"] = r["heel_normal"]
-        if name == "hs":  # the multiplier lambda-zeroing drives: as if the heel were held
-            out["virtual_heel"] = CONTROLS["hs"].correction.multiplier(dyn, u, p)
-        if name in ("ts", "tl"):
-            T = r["toe_force"]
-            out["swing_toe_normal"] = T[1]
-            out["swing_toe_friction"] = jnp.abs(T[0]) / T[1]
-        return out
-
-    return diagnostics
+def _own_outputs(d: int, out):
+    name = ORDER[d]
+    inputs = np.asarray([INPUTS.index(j) for j in _JOINT_NAMES[name]])
+    held = np.flatnonzero(HELD[name])  # the contact rows the mode holds: its multipliers
+    own = {"hl": ("heel_normal",), "hs": ("virtual_heel",), "ts": _SWING_TOE, "tl": _SWING_TOE}.get(name, ())
+    mine = {k: v for k, v in out.items() if k not in _OWN or k in own}
+    return {**mine, "u": out["u"][..., inputs], "joint_power": out["joint_power"][..., inputs],
+            "lambda": out["lambda"][..., held]}
 
 
-# ---------------------------------------------------------------- guards and failures
+def _kappa(a, f, p):
+    """The impact rows: knee, swing heel x, y, stance toe y, swing toe x, y."""
+    return jnp.concatenate([(a[4] - a[3])[None], f["ns_heel"], f["s_toe"][1:2], f["ns_toe"]])
 
 
-def _guard(name):
-    solve_ = closed_loop(MECHANICS[name], CONTROLS[name])
-    if name == "kl":
-        return lambda t, x, entry, p: x[2] - x[1]  # knee-lock
-    if name == "hl":
-        return lambda t, x, entry, p: solve_(t, x, entry, p)[3][0]  # lambda_heel
-    if name == "hs":
-        return lambda t, x, entry, p: frame("hs", split(x)[0], p)["ns_heel"][1]  # heel-strike
-    if name == "ts":
-        return lambda t, x, entry, p: frame("ts", split(x)[0], p)["s_toe"][1]  # toe-strike
-    return lambda t, x, entry, p: solve_(t, x, entry, p)[3][1]  # toe-lift: lambda_toe_y
+def _knee_lock(modes):
+    """Knee-lock, where a step starts: the plastic knee impact written in kl's own
+    coordinates, then hl's."""
+    lagrangian = modes.lagrangian(jnp.asarray(KL.angles), HEEL)
+    return impact_reset(lagrangian, kappa=lambda q, p: (q[2] - q[1])[None],
+                        project=lambda q, p: jnp.stack([jnp.full_like(q[0], -HALF_PI), q[0], q[1], q[3]]))
 
 
-# free foot points that must stay above the ground, per domain
-_FREE_POINTS = {
-    "kl": ("ns_toe", "ns_heel"),
-    "hl": ("ns_toe", "ns_heel"),
-    "hs": ("ns_toe", "s_heel"),  # the swing heel is hs's guard
-    "ts": ("ns_heel",),  # the stance toe is ts's guard, the swing toe is held
-    "tl": ("ns_heel",),
+def _start(modes, x, p):
+    y = _knee_lock(modes)(modes.unpad(x, ORDER.index("kl")), p)
+    return jnp.asarray(0), modes.pad(y, 0), jnp.asarray(OK)
+
+
+def cycle(ground_checks: bool = False, laws: dict | None = None):
+    """The paper's five modes as one table (:func:`jaxwalk.hybrid.chain.compile`);
+    ``laws``: each mode's law names (default :func:`default_laws`)."""
+    laws = {**default_laws(PAPER), **(laws or {})}
+    modes = tuple(_paper_mode(n, ground_checks, laws) for n in ORDER)
+    failures = FAILURES if ground_checks else FAILURES[:4]
+    return compile(CHAIN, modes, edges=("guard",), failures=failures, section=(ORDER.index("kl"), 0),
+                   conditions=_conditions, outputs=_outputs, own_outputs=_own_outputs, kappa=_kappa,
+                   start=_start)
+
+
+# ---------------------------------------------------------------- unilateral contacts
+#
+# contacts = "unilateral": the feet's heels and toes and each knee's stop at straight
+# are unilateral constraints (jaxwalk.hybrid.contacts): active, with a force >= 0,
+# or not, with a gap >= 0. A mode is a set of them; every mode has one edge per
+# constraint (its force falling to 0, or its gap closing), and which mode follows an
+# edge is complementarity's answer among the candidates EDGES declares. The paper's
+# five modes are five of these sets; the step map runs from kl's knee-lock to the
+# next one through whatever modes the physics takes.
+
+CONTACTS = Unilateral(
+    points=(("s_heel", "stance"), ("s_toe", "stance"), ("ns_heel", "swing"), ("ns_toe", "swing")),
+    stops=(("s_knee", (1, 2)), ("ns_knee", (4, 3))),  # calf - thigh >= 0 on each leg
+    swap=(5, 4, 3, 2, 1, 0),  # relabelling the legs reverses the link angles
+    swapped={"s_heel": "ns_heel", "ns_heel": "s_heel", "s_toe": "ns_toe", "ns_toe": "s_toe",
+             "s_knee": "ns_knee", "ns_knee": "s_knee"},
+    latched=("s_knee",),  # the stance knee is locked (the paper's), the swing knee rests on its stop
+)
+ROWS_U = ROWS + (("ns_heel", 1),)  # and the swing heel's y: a flat swing foot
+CHAIN_U = Chain(chain, _masses, lambda p: p.g, relative, ROWS_U, fixed=-HALF_PI)
+TSK = Chart(("th_sf", "th_st", "th_nst", "th_nsf"), (0, 1, 1, 2, 2, 3), HEEL)  # on the heel, both knees straight
+TLK = Chart(("th_st", "th_nst", "th_nsf"), (-1, 0, 0, 1, 1, 2), HEEL)  # flat, both knees straight
+KLT = Chart(("th_sf", "th_st", "th_nst", "th_nsc", "th_nsf"), (0, 1, 1, 2, 3, 4), TOE)  # on the toe, swing knee free
+
+# mode: (its active constraints, chart, rows held (ROWS_U), the paper mode whose laws it takes)
+UNILATERAL = {
+    "kl": (("s_heel", "s_toe", "s_knee"), KL, (0, 0, 0, 0), "kl"),
+    "hl": (("s_heel", "s_toe", "s_knee", "ns_knee"), HL, (1, 0, 0, 0), "hl"),
+    "hs": (("s_toe", "s_knee", "ns_knee"), HL, (0, 0, 0, 0), "hs"),
+    "ts": (("s_heel", "ns_toe", "s_knee"), TS, (0, 1, 1, 0), "ts"),
+    "tl": (("s_heel", "s_toe", "ns_toe", "s_knee"), KL, (0, 1, 1, 0), "tl"),
+    # double support with the back knee held on its stop
+    "tsk": (("s_heel", "ns_toe", "s_knee", "ns_knee"), TSK, (0, 1, 1, 0), "ts"),
+    "tlk": (("s_heel", "s_toe", "ns_toe", "s_knee", "ns_knee"), TLK, (0, 1, 1, 0), "tl"),
+    # single support on the stance heel (its toe lifted), the swing knee free / on its stop
+    "klh": (("s_heel", "s_knee"), TS, (0, 0, 0, 0), "kl"),
+    "hlh": (("s_heel", "s_knee", "ns_knee"), TSK, (0, 0, 0, 0), "hl"),
+    # single support on the stance toe with the swing knee free (hs: on its stop)
+    "klt": (("s_toe", "s_knee"), KLT, (0, 0, 0, 0), "kl"),
+    # flat-foot double support: the front heel down and the back foot flat (back knee free / on its stop)
+    "ds": (("s_heel", "ns_heel", "ns_toe", "s_knee"), TS, (0, 1, 1, 1), "ts"),
+    "dsk": (("s_heel", "ns_heel", "ns_toe", "s_knee", "ns_knee"), TSK, (0, 1, 1, 1), "ts"),
 }
+MODES_U = tuple(UNILATERAL)
 
 
-def _failures(name, ground_checks=False):
-    solve_ = closed_loop(MECHANICS[name], CONTROLS[name])
-
-    def _reactions_at(name, t, x, entry, p):
-        dyn, _, qdd, lam = solve_(t, x, entry, p)
-        return reactions(name, dyn, qdd, lam, p)
-
-    def fall(t, x, entry, p):
-        return frame(name, split(x)[0], p)["hip"][1] - p.fall_height * p.l
-
-    def scuff(t, x, entry, p):
-        pts = frame(name, split(x)[0], p)
-        return jnp.min(jnp.stack([pts[k][1] for k in _FREE_POINTS[name]]))
-
-    def contact_pull(t, x, entry, p):
-        # the stance foot's total normal force (and, in ts, the held swing toe's)
-        r = _reactions_at(name, t, x, entry, p)
-        out = r["stance_force"][1]
-        if name == "ts":
-            out = jnp.minimum(out, r["toe_force"][1])
-        return out
-
-    def slip(t, x, entry, p):  # friction cone at the stance foot (and the held toe)
-        r = _reactions_at(name, t, x, entry, p)
-        F, T = r["stance_force"], r["toe_force"]
-        margin = p.mu * F[1] - jnp.abs(F[0])
-        if name in ("ts", "tl"):
-            margin = jnp.minimum(margin, p.mu * T[1] - jnp.abs(T[0]))
-        return margin
-
-    def tip(t, x, entry, p):
-        # flat stance foot (kl, hl, tl): centre of pressure between heel and toe, in
-        # moment form (x_p - x_heel) F_y >= 0 and (x_toe - x_p) F_y >= 0. In hl the
-        # first is (x_toe - x_heel) * (pinned toe's normal force): the toe pulling.
-        r = _reactions_at(name, t, x, entry, p)
-        Fy, Mst = r["stance_force"][1], r["stance_moment"]
-        return jnp.minimum(Mst - r["x_heel"] * Fy, r["x_toe"] * Fy - Mst) / p.l
-
-    def hyperextension(t, x, entry, p):
-        q = split(x)[0]
-        return q[3] - q[2] if name == "ts" else q[2] - q[1]
-
-    out = [("fall", fall), ("scuff", scuff), ("contact_pull", contact_pull)]
-    if name in ("ts", "tl"):
-        out.append(("hyperextension", hyperextension))
-    if ground_checks:
-        out.append(("slip", slip))
-        if name in ("kl", "hl", "tl"):
-            out.append(("tip", tip))
-    return tuple(out)
+def _to(*modes, swap=False):
+    """An edge's candidates: ``"mode"``, or ``"mode<impact"`` (the impact holds
+    ``impact``'s contacts, and the mode lets go of the rest at once)."""
+    return Edge(tuple((m.split("<")[0], swap, m.split("<")[1] if "<" in m else None) for m in modes))
 
 
-# ---------------------------------------------------------------- resets
-
-_ident = coordinate_map(lambda q, p: q)
-
-RESETS = {
-    # knee-lock: plastic knee impact in kl coordinates, then (th_sf = -pi/2, st, nst, nsf)
-    "kl": impact_reset(
-        LAGRANGIANS["kl"],
-        kappa=lambda q, p: (q[2] - q[1])[None],
-        project=lambda q, p: jnp.stack([_flat(q), q[0], q[1], q[3]]),
-    ),
-    "hl": _ident,
-    # heel-strike: iota_hs (back knee unlocks), impact of the front heel in the
-    # 5-coordinate model rooted at the back toe, then J = antidiag (leg swap)
-    "hs": impact_reset(
-        LAGRANGIANS["hs_impact"],
-        kappa=_point("hs_impact", "ns_heel"),
-        embed=lambda q, p: jnp.stack([q[0], q[1], q[1], q[2], q[3]]),
-        project=lambda q, p: q[::-1],
-    ),
-    # toe-strike: E = d(stance toe y, swing toe x, swing toe y)/dq, then drop th_sf
-    "ts": impact_reset(
-        LAGRANGIANS["ts"],
-        kappa=lambda q, p: jnp.concatenate([frame("ts", q, p)["s_toe"][1:2], frame("ts", q, p)["ns_toe"]]),
-        project=lambda q, p: q[1:],
-    ),
-    "tl": _ident,
+SCUFF = Edge(status="scuff")  # a swing foot striking in a swing phase, where no landing is declared
+# Each mode's edges: constraint -> its candidates (an edge not listed ends the step
+# `undeclared`: the stance foot leaving the ground, both feet flat, a landing on the
+# toe ...; the stance knee is locked and has none). A heel strike relabels the legs.
+EDGES = {
+    "kl": {"ns_knee": _to("hl", "hlh<hl", "hs<hl", "hlh", "hs"), "s_heel": _to("klt"), "s_toe": _to("klh"),
+           "ns_heel": SCUFF, "ns_toe": SCUFF},
+    "hl": {"s_heel": _to("hs"), "s_toe": _to("hlh"), "ns_knee": _to("kl"),
+           "ns_heel": _to("dsk", "ds", "tsk", "ts", swap=True), "ns_toe": SCUFF},
+    "hs": {"s_heel": _to("hl", "hlh<hl", "hs<hl"), "ns_heel": _to("ts", "tsk", "klh", "hlh", swap=True),
+           "ns_toe": SCUFF, "ns_knee": _to("klt")},
+    "ts": {"s_toe": _to("tl", "kl", "ts<tl"), "ns_toe": _to("klh"), "ns_heel": _to("ds", "ts<ds"),
+           "ns_knee": _to("tsk", "ts<tsk")},
+    "tsk": {"ns_knee": _to("ts"), "s_toe": _to("tlk", "hl", "tsk<tlk"), "ns_toe": _to("hlh"),
+            "ns_heel": _to("dsk", "tsk<dsk")},
+    "tl": {"ns_toe": _to("kl"), "s_toe": _to("ts"), "ns_knee": _to("tlk", "tl<tlk")},
+    "tlk": {"ns_toe": _to("hl"), "ns_knee": _to("tl"), "s_toe": _to("tsk")},
+    "klh": {"s_toe": _to("kl", "klh<kl"), "ns_knee": _to("hlh", "klh<hlh"), "ns_heel": SCUFF, "ns_toe": SCUFF},
+    "hlh": {"s_toe": _to("hl", "hlh<hl"), "ns_knee": _to("klh")},
+    "klt": {"s_heel": _to("kl", "klt<kl"), "ns_knee": _to("hs", "klt<hs"), "ns_heel": SCUFF, "ns_toe": SCUFF},
+    "ds": {"ns_heel": _to("ts"), "ns_knee": _to("dsk", "ds<dsk")},
+    "dsk": {"ns_heel": _to("tsk"), "ns_knee": _to("ds")},
 }
-
-COORDINATES = {
-    "kl": ("th_st", "th_nst", "th_nsc", "th_nsf"),
-    "hl": ("th_sf", "th_st", "th_nst", "th_nsf"),
-    "hs": ("th_sf", "th_st", "th_nst", "th_nsf"),
-    "ts": ("th_sf", "th_st", "th_nst", "th_nsc", "th_nsf"),
-    "tl": ("th_st", "th_nst", "th_nsc", "th_nsf"),
-}
-
-
-def _domain(name, ground_checks=False):
-    return mechanical(
-        name,
-        COORDINATES[name],
-        MECHANICS[name],
-        guard=_guard(name),
-        reset=RESETS[name],
-        control=CONTROLS[name],
-        failures=_failures(name, ground_checks),
-        max_duration=2.0,
-        diagnostics=_diagnostics(name),
-    )
+MAX_VISITS = 16  # a step with more visits ends as zeno
+CONTACT_TOL = 1e-9  # N, N m, m/s, rad/s: a force, an impulse or a separating rate this far below 0 is not >= 0
+# Controlled symmetries on the coordinates a mode actuates (not a stance foot free to
+# roll, not a swing foot held), with the inputs that shape them; the lambda laws
+# where their multiplier is one of the mode's rows (or hs's virtual one).
+SYMMETRIES_U = {**SYMMETRIES, "tsk": ((), ()), "tlk": ((0, 1), (0, 1)), "klh": ((1, 2, 3, 4), (0, 1, 2, 3)),
+                "hlh": ((1, 2, 3), (0, 1, 3)), "klt": ((1, 2, 3, 4), (0, 1, 2, 3)), "ds": ((), ()), "dsk": ((), ())}
+_TOE_Y = (3, 2, (0, 1, 1, 0), False)  # the swing ankle drives the held swing toe's vertical force
+LAMBDA_U = {"hl": (0, 0, (1, 0, 0, 0), False), "hs": (0, 0, (1, 0, 0, 0), True), "ts": _TOE_Y, "tl": _TOE_Y,
+            "tsk": _TOE_Y, "tlk": _TOE_Y, "ds": (3, 2, (0, 1, 1, 1), False), "dsk": (3, 2, (0, 1, 1, 1), False)}
+UNI = Spec(MODES_U, {m: v[1] for m, v in UNILATERAL.items()}, {m: v[2] for m, v in UNILATERAL.items()},
+           {m: v[3] for m, v in UNILATERAL.items()}, SYMMETRIES_U, LAMBDA_U, CHAIN_U)
+_KNEES = {"s_knee": np.asarray([0, 0, -1, -1, -1, -1.0]),  # the thigh and all above turn back: the knee opens
+          "ns_knee": np.asarray([0, 0, 0, 0, 1, 1.0])}  # the swing calf and foot turn forward: the knee opens
 
 
-DOMAINS = {name: _domain(name) for name in ("kl", "hl", "hs", "ts", "tl")}
-ORDER = ("hl", "hs", "ts", "tl", "kl")
+def _stance_kind(m):
+    """How mode ``m`` holds its stance foot: 0 flat by its chart, 1 on its heel
+    alone, 2 on its toe alone, 3 flat with the heel as a row (hl)."""
+    active, chart, held, _ = UNILATERAL[m]
+    if "s_heel" in active and "s_toe" in active:
+        return 3 if held[0] else 0
+    return 1 if "s_heel" in active else 2
+
+
+def _contacts(dyn, u, qdd, lam, p):
+    """``(forces (6,), gaps (6,), stance force (2,), swing force (2,))`` of a unilateral
+    mode: each constraint's force where it is active (normal forces, stop torques)
+    and its gap (heights, knee angles) everywhere."""
+    r, pts = dyn.row, dyn.points
+    a = angles_of(r["angles"], dyn.q, CHAIN_U.fixed)
+    swing = r["held"] & jnp.asarray([pt.startswith("ns_") for pt, _ in ROWS_U])
+    F, Mst = reaction(CHAIN_U, dyn, qdd, lam, p, swing)
+    S = jnp.stack([jnp.where(r["held"][1], lam[1], 0.0), jnp.where(r["held"][2], lam[2], 0.0)
+                   + jnp.where(r["held"][3], lam[3], 0.0)])
+    xh, xt = pts["s_heel"][0], pts["s_toe"][0]
+    toe = (Mst - xh * F[1]) / (xt - xh)  # a rigid flat foot: its toe's share of the moment
+    kind = r["stance_kind"]
+    f_heel = jnp.stack([F[1] - toe, F[1], 0.0, lam[0]])[kind]
+    f_toe = jnp.stack([toe, 0.0, F[1], F[1] - lam[0]])[kind]
+    knees = [virtual_work(CHAIN_U, dyn, qdd, lam, u, jnp.asarray(_KNEES[k]), p) for k in ("s_knee", "ns_knee")]
+    forces = jnp.stack([f_heel, f_toe, lam[3], lam[2]] + knees)
+    gaps = jnp.stack([pts["s_heel"][1], pts["s_toe"][1], pts["ns_heel"][1], pts["ns_toe"][1], a[1] - a[2],
+                      a[4] - a[3]])
+    return forces, gaps, F, S
+
+
+def _contact_conditions(dyn, u, qdd, lam, p):
+    """A unilateral mode's edges (each constraint's force where active, gap where not)
+    and its failures: ``fall`` and ``slip`` (the stance foot's friction ratio, and the
+    held swing foot's where it is not being let go by its lambda law: there, as its
+    vertical force is driven to 0, the ratio is 0/0 by design)."""
+    forces, gaps, F, S = _contacts(dyn, u, qdd, lam, p)
+    r = dyn.row
+    edges = jnp.where(r["edge_on"], jnp.where(r["constraint_active"], forces, gaps), 1.0)  # a lock has none
+    swing_slip = jnp.where(r["swing_friction"], p.mu * S[1] - jnp.abs(S[0]), jnp.inf)
+    slip = jnp.minimum(p.mu * F[1] - jnp.abs(F[0]), swing_slip)
+    return edges, jnp.stack([dyn.points["hip"][1] - p.fall_height * p.l, slip])
+
+
+def _contact_outputs(dyn, u, qdd, lam, p):
+    """A unilateral mode's outputs: those of the paper's modes that apply, each
+    constraint's ``contact_force`` (0 where inactive) and ``gap``, the knee stop
+    torques."""
+    forces, gaps, F, S = _contacts(dyn, u, qdd, lam, p)
+    r, pts, qd = dyn.row, dyn.points, dyn.qd
+    J, _, m = dyn.extras
+    masses, rates, v = m[::2], dyn.B.T @ qd, (J @ qd).reshape(-1, 2)
+    Mst = reaction(CHAIN_U, dyn, qdd, lam, p, r["held"] & jnp.asarray([pt.startswith("ns_") for pt, _ in ROWS_U]))[1]
+    return {
+        "u": u, "lambda": lam, "power": u @ rates, "joint_power": u * rates,
+        "energy": 0.5 * jnp.sum(masses * jnp.sum(v**2, axis=-1)) + p.g * jnp.sum(masses * pts["masses"][:, 1]),
+        "stance_normal": F[1], "stance_friction": jnp.abs(F[0]) / F[1], "stance_cop": Mst / F[1] - pts["s_heel"][0],
+        "foot_flat": r["foot_flat"], "sole_length": p.r_h + p.r_t, "friction_limit": p.mu,
+        "hip_height": pts["hip"][1], "swing_toe_height": pts["ns_toe"][1], "swing_heel_height": pts["ns_heel"][1],
+        "swing_normal": S[1], "swing_friction": jnp.abs(S[0]) / S[1],
+        "contact_force": jnp.where(r["constraint_active"], forces, 0.0), "gap": gaps,
+        "knee_torque": forces[4:],
+    }
+
+
+def _contact_own_outputs(d: int, out):
+    name = MODES_U[d]
+    active, chart, held, _ = UNILATERAL[name]
+    inputs = np.asarray([i for i, j in enumerate(INPUTS) if j != "knee" or "ns_knee" not in active])
+    mine = {k: v for k, v in out.items() if k not in ("swing_normal", "swing_friction")
+            or "ns_toe" in active or "ns_heel" in active}
+    return {**mine, "u": out["u"][..., inputs], "joint_power": out["joint_power"][..., inputs],
+            "lambda": out["lambda"][..., np.flatnonzero(held)]}
+
+
+def graph(laws: dict | None = None):
+    """The unilateral modes as one graph table (:func:`jaxwalk.hybrid.chain.compile`,
+    :mod:`jaxwalk.hybrid.contacts`); ``laws``: each mode's law names."""
+    laws = {**default_laws(UNI), **(laws or {})}
+    modes = []
+    for name in MODES_U:
+        law, corrections = _laws(UNI, name, laws)
+        active = UNILATERAL[name][0]
+        columns = dict(stance_kind=_stance_kind(name), foot_flat=float("s_heel" in active and "s_toe" in active),
+                       swing_friction=("ns_toe" in active or "ns_heel" in active) and UNI.like[name] != "tl")
+        modes.append(Mode(name, UNI.charts[name], tuple(bool(h) for h in UNI.held[name]), law, corrections,
+                          ("fall", "slip"), columns))
+    extra = contacts.columns(CONTACTS, MODES_U, {m: v[0] for m, v in UNILATERAL.items()}, EDGES, UNI.charts, _N, 5)
+    return compile(CHAIN_U, tuple(modes), edges=CONTACTS.names, failures=("fall", "slip"),
+                   section=(MODES_U.index("kl"), CONTACTS.names.index("ns_knee")), conditions=_contact_conditions,
+                   outputs=_contact_outputs, own_outputs=_contact_own_outputs,
+                   transition=functools.partial(contacts.transition, CONTACTS, CONTACT_TOL), cycle=False,
+                   max_visits=MAX_VISITS, columns=extra)
+
 
 # ---------------------------------------------------------------- section, plots
 
@@ -556,26 +632,69 @@ def _project(x, p):
     return x[jnp.array([0, 1, 3, 4, 5, 6, 7])]
 
 
-def skeleton(i, x, p):
-    """Stick figure of domain ``ORDER[i]`` at ``x``: a (12, 2) polyline (stance foot
-    triangle, stance leg, swing leg, swing foot triangle); the stance root at 0."""
-    name = ORDER[i]
-    pts = frame(name, split(x)[0], p)
-    keys = ("s_toe", "s_heel", "s_ankle", "s_toe", "s_ankle", "s_knee", "hip",
-            "ns_knee", "ns_ankle", "ns_heel", "ns_toe", "ns_ankle")
-    return jnp.stack([pts[k] for k in keys])
+def frame(name: str, q, p) -> dict:
+    """:func:`chain` for mode ``name``'s coordinates ``q`` (a paper or a unilateral mode)."""
+    chart = CHARTS.get(name) or UNI.charts[name]
+    return chain(angles_of(jnp.asarray(chart.angles), q, CHAIN.fixed), chart.root, p)
+
+
+_KEYS = ("s_toe", "s_heel", "s_ankle", "s_toe", "s_ankle", "s_knee", "hip",
+         "ns_knee", "ns_ankle", "ns_heel", "ns_toe", "ns_ankle")
+
+
+def _skeleton(names):
+    def skeleton(i, x, p):
+        """Stick figure of mode ``i`` at ``x``: a (12, 2) polyline (stance foot
+        triangle, stance leg, swing leg, swing foot triangle); the stance root at 0."""
+        pts = frame(names[i], x[: x.shape[0] // 2], p)
+        return jnp.stack([pts[k] for k in _KEYS])
+
+    return skeleton
+
+
+skeleton = _skeleton(ORDER)
 
 
 def advance(info, p):
-    """New stance heel - old stance heel over one step, ``(2,)``, from its
-    ``StepInfo``: the swing heel at heel-strike (hs exit, rooted at the stance toe)
-    plus the stance foot length (the stance foot was flat, heel at 0, until hl).
-    Zero if the step did not run through hs (an ``approach`` started after it)."""
+    """New stance heel - old stance heel over one step, ``(2,)``, from its log: the
+    swing heel at heel-strike (hs exit, rooted at the stance toe) plus the stance
+    foot length (the stance foot was flat, heel at 0, until hl). Zero if the step
+    did not run through hs (an ``approach`` started after it)."""
     j = ORDER.index("hs") - info.first
     if j < 0:
         return jnp.zeros(2)
-    heel = frame("hs", split(info.x_exit[j])[0], p)["ns_heel"]
+    x = info.x_exit[j]
+    heel = frame("hs", x[: x.shape[0] // 2], p)["ns_heel"]
     return heel + jnp.stack([p.r_h + p.r_t, jnp.zeros(())])
+
+
+_ROOT_U = np.asarray([0 if UNI.charts[m].root else 1 for m in MODES_U])  # the root: s_heel (0) or s_toe (1)
+_SWAPS = np.asarray([[bool(EDGES[m].get(c, Edge()).candidates) and EDGES[m][c].candidates[0][1]
+                      for c in CONTACTS.names] for m in MODES_U])  # the edges that relabel the legs
+_POINTS = ("s_heel", "s_toe", "ns_heel", "ns_toe")
+
+
+def advance_unilateral(info, p):
+    """New stance root - old one over a step of the graph, ``(2,)``: at each visit's
+    entry, the previous visit's root (the section's, kl's heel, for the first) in the
+    new mode's frame, summed with its sign turned (positions are continuous through
+    a transition; a heel strike relabels the legs, so the old root is a swing point
+    there)."""
+    angles = jnp.asarray([UNI.charts[m].angles for m in MODES_U])
+    roots = jnp.asarray([UNI.charts[m].root for m in MODES_U])
+    total = jnp.zeros(2)
+    prev = jnp.asarray(0)  # kl's root, the stance heel
+    for j in range(info.modes.shape[0]):
+        m = jnp.maximum(info.modes[j], 0)
+        x = info.x_entry[j]
+        pts = chain(angles_of(angles[m], x[: x.shape[0] // 2], CHAIN.fixed), roots[m], p)
+        swapped = (j > 0) & jnp.asarray(_SWAPS)[jnp.maximum(info.modes[j - 1], 0), jnp.maximum(info.edges[j - 1], 0)] \
+            if j > 0 else jnp.asarray(False)
+        name = jnp.where(swapped, prev + 2, prev)  # s_heel -> ns_heel, s_toe -> ns_toe
+        old = jnp.stack([pts[k] for k in _POINTS])[name]
+        total = total + jnp.where(info.modes[j] >= 0, -old, 0.0)
+        prev = jnp.where(info.modes[j] >= 0, jnp.asarray(_ROOT_U)[m], prev)
+    return total
 
 
 # ---------------------------------------------------------------- gait measures
@@ -628,7 +747,7 @@ def _measures(S, info, p):
     friction = [o["stance_friction"] for _, o in S.values()] + [S["ts"][1]["swing_toe_friction"]]
     foot = p.r_h + p.r_t
     cops = jnp.concatenate([S[d][1]["stance_cop"] for d in FLAT_FOOT])
-    # the feasibility margins' samples; the failure margins' without each domain's
+    # the feasibility margins' samples; the failure margins' without each mode's
     # entry sample, as margin_<failure> (a failure armed at entry may start at 0)
     margins = {
         "min_normal": jnp.concatenate(normal),
@@ -644,341 +763,97 @@ def _measures(S, info, p):
     return out
 
 
-# ---------------------------------------------------------------- the cycle as data
-#
-# The same robot as the domains above, as one table over the six link angles: a
-# row per domain (in ORDER) says which coordinate each link angle copies (-1: the
-# flat foot, -pi/2), the stance root, which contact rows are held, which control
-# laws act and on what, the guard, the failures and the reset. One closed loop
-# serves every domain, so a step is one small program (jaxwalk.hybrid.modes).
+# ---------------------------------------------------------------- unilateral gait measures
 
-_N = 5  # coordinates of the largest domain (ts)
-_KL_ANGLES, _HL_ANGLES = (-1, 0, 0, 1, 2, 3), (0, 1, 1, 2, 2, 3)
-_TS_ANGLES, _HSI_ANGLES = (0, 1, 1, 2, 3, 4), (0, 1, 2, 3, 3, 4)  # hsi: the heel-strike impact model
-# contact rows: stance heel height (hl), swing toe x, y (ts, tl)
-# control: controlled symmetries on coordinates CS_C with inputs CS_I (its first
-#   CS_K entries); inputs (stance ankle, hip, knee, swing ankle) in every domain
-# guards: 0 knee-lock, 1 lambda_heel, 2 swing heel height, 3 stance toe height, 4 lambda_toe_y
-# scuff points: swing toe, swing heel, stance heel
-# impact rows kappa: knee, swing heel x, y, stance toe y, swing toe x, y
-_ROWS = {
-    #      angles     heel  dim held       cs_c          cs_i          cs_k scuff lz_on lz_rows  lz_c lz_j rate  zero  guard points  cp_toe tip
-    "hl": (_HL_ANGLES, False, 4, (1, 0, 0), (1, 2, 3, 0), (0, 1, 3, 2), 3, False, True, (1, 0, 0), 0, 0, "a_hl", False, 1, (1, 1, 0), False, True),
-    "hs": (_HL_ANGLES, False, 4, (0, 0, 0), (0, 1, 2, 3), (0, 1, 2, 3), 0, False, True, (1, 0, 0), 0, 0, "a_hs", True, 2, (1, 0, 1), False, False),
-    "ts": (_TS_ANGLES, True, 5, (0, 1, 1), (0, 1, 2, 3), (0, 1, 2, 3), 0, False, True, (0, 1, 1), 2, 3, "a_ts", False, 3, (0, 1, 0), True, False),
-    "tl": (_KL_ANGLES, True, 4, (0, 1, 1), (0, 1, 2, 3), (0, 1, 2, 3), 3, False, True, (0, 1, 1), 2, 3, "a_tl", False, 4, (0, 1, 0), False, True),
-    "kl": (_KL_ANGLES, True, 4, (0, 0, 0), (0, 1, 2, 3), (0, 1, 2, 3), 4, True, False, (0, 0, 0), 0, 0, None, False, 0, (1, 1, 0), False, True),
+_MEASURES_U = {
+    "timing_error": _MEASURES["timing_error"] + " (each mode's time counted as its paper mode's)",
+    "min_normal": "least normal force of an active contact point over the step, each visit's last sample (a "
+                  "release, at 0 by definition) left out [N]",
+    "max_friction": "largest friction ratio |f_x|/f_y over the step: the stance foot, and a held swing foot "
+                    "but where its lambda law lets it go (tl, tlk)",
+    "friction_margin": "mu less max_friction: > 0 inside the friction cone (the slip failure is its crossing)",
 }
-# resets out of each domain: embed (coordinate each impact-model coordinate copies),
-# the impact model's angles and root, kappa rows, project (-1: flat foot, -2: none)
-_RESETS = {
-    "hl": ((0, 1, 2, 3, 4), _HL_ANGLES, False, (0,) * 6, (0, 1, 2, 3, -2)),
-    "hs": ((0, 1, 1, 2, 3), _HSI_ANGLES, False, (0, 1, 1, 0, 0, 0), (4, 3, 2, 1, 0)),
-    "ts": ((0, 1, 2, 3, 4), _TS_ANGLES, True, (0, 0, 0, 1, 1, 1), (1, 2, 3, 4, -2)),
-    "tl": ((0, 1, 2, 3, 4), _KL_ANGLES, True, (0,) * 6, (0, 1, 2, 3, -2)),
-    "kl": ((0, 1, 2, 3, 4), _KL_ANGLES, True, (1, 0, 0, 0, 0, 0), (-1, 0, 1, 3, -2)),
-}
-_FAILURES = ("fall", "scuff", "contact_pull", "hyperextension", "slip", "tip")
+FEASIBILITY_U = {"friction_margin": 1e-3}  # every active force is >= 0 by construction
+_MEASURES_U.update({f"smooth_{k}": _MEASURES[f"smooth_{k}"] for k in FEASIBILITY_U})
 
 
-def _take(v, idx, fill):
-    """``v[idx]`` where ``idx >= 0``; ``fill(idx)`` elsewhere (exact copies)."""
-    return jnp.where(idx >= 0, v[jnp.maximum(idx, 0)], fill(idx))
+def _measures_unilateral(S, info, p):
+    visits = list(S.values())
+    valid = jnp.stack([o["valid"][0] for _, o in visits])
+    mode = jnp.stack([o["mode"][0] for _, o in visits])
+    dur = jnp.zeros(len(MODES_U)).at[mode].add(jnp.where(valid, info.durations, 0.0))
+    roles = {k: sum(dur[i] for i, m in enumerate(MODES_U) if UNI.like[m] == k) for k in ORDER}
+    t = timing(roles)
+    keys = ("stance", "double support (each)", "heel-off")
+    err = jnp.sqrt(sum((t[k] - HUMAN[k]) ** 2 for k in keys) / len(keys))
+    swing = jnp.asarray([UNI.like[m] != "tl" for m in MODES_U])
+    ratio = jnp.concatenate([jnp.where(o["valid"], jnp.maximum(
+        o["stance_friction"], jnp.where(swing[o["mode"]] & (o["swing_normal"] != 0.0), o["swing_friction"], 0.0)),
+        -jnp.inf) for _, o in visits])
+    points = jnp.concatenate([jnp.where(o["valid"][:-1, None] & (o["contact_force"][:-1, :4] != 0.0),
+                                        o["contact_force"][:-1, :4], jnp.inf).ravel() for _, o in visits])
+    margins = {"friction_margin": p.mu - ratio}
+    out = {"timing_error": err, "max_friction": jnp.max(ratio), "min_normal": jnp.min(points)}
+    out.update({k: jnp.min(v) for k, v in margins.items()})
+    out.update({f"smooth_{k}": softmin(jnp.where(jnp.isfinite(v), v, jnp.max(jnp.where(jnp.isfinite(v), v, 0.0))),
+                                       FEASIBILITY_U[k]) for k, v in margins.items()})
+    return out
 
 
-def _angles_of(idx, q):
-    """The link angles of coordinates ``q`` ``(n,)``: ``a_i = q[idx_i]``, or the flat
-    foot ``-pi/2`` where ``idx_i = -1`` (a one-hot product: exact, and cheaper
-    than a gather with a traced ``idx``)."""
-    S = idx[:, None] == jnp.arange(q.shape[0])[None, :]
-    return jnp.sum(jnp.where(S, q[None, :], 0.0), axis=1) + jnp.where(idx == -1, -HALF_PI, 0.0)
+# ---------------------------------------------------------------- the walker
+
+OPTIONS = {"ground_checks": (False, True), "contacts": ("paper", "unilateral")}
 
 
-def _table(ground_checks: bool) -> dict:
-    """The rows of ``_ROWS`` and ``_RESETS`` in ``ORDER``, as arrays (one per column)."""
-    (ang, heel, dim, held, cs_c, cs_i, cs_k, scuff, lz_on, lz_rows, lz_c, lz_j, _, zero, guard,
-     points, cp_toe, tip) = zip(*(_ROWS[n] for n in ORDER))
-    embed, r_ang, r_heel, kappa, project = zip(*(_RESETS[n] for n in ORDER))
-    r_dim = [max(a) + 1 for a in r_ang]
-    failing = [(True, True, True, n in ("ts", "tl"), ground_checks, ground_checks and t)
-               for n, t in zip(ORDER, tip)]
-    a = lambda v, dtype=None: np.asarray(v, dtype).tolist()  # hashable once made tuples (cycle)
-    first = lambda ks, n: [[i < k for i in range(n)] for k in ks]
-    B = [np.asarray(jax.jacfwd(lambda q: _rel(_angles_of(jnp.asarray(g), q)))(jnp.zeros(_N))).T for g in ang]
-    # eq. 12 as one constant matrix per domain: u[cs_i] = B[cs_c, cs_i]^-1 dN[cs_c]
-    cs_gain, cs_shift = np.zeros((len(ORDER), 4, _N)), np.zeros((len(ORDER), _N))
-    for n, (b, c, i, k) in enumerate(zip(B, cs_c, cs_i, cs_k)):
-        cs_gain[n][np.ix_(i[:k], c[:k])] = np.linalg.inv(b[np.ix_(c[:k], i[:k])])
-        cs_shift[n][list(c[:k])] = 1.0
-    onehot = lambda idx, n: np.eye(n)[list(idx)]
-    return dict(B=a(np.stack(B)), cs_gain=a(cs_gain), cs_shift=a(cs_shift), lz_e=a(onehot(lz_j, 4)),
-                lz_sel=a(onehot(lz_c, 3)), guard_sel=a(onehot(guard, 5)), rate_sel=a(np.eye(len(ORDER))),
-        angles=a(ang), heel=a(heel), active=a(first(dim, _N)), held=a(held, bool), scuff=a(scuff),
-        lz_on=a(lz_on), lz_rows=a(lz_rows, bool), lz_zero=a(zero), guard=a(guard), points=a(points, bool),
-        cp_toe=a(cp_toe), failing=a(failing), embed=a(embed), r_angles=a(r_ang), r_heel=a(r_heel),
-        r_active=a(first(r_dim, _N)), kappa=a(kappa, bool), project=a(project),
-    )
+def law_choices() -> dict:
+    """Per ``contacts`` option: each mode's laws by name, ``{"default", "allowed"}`` (what
+    a config's ``[laws]`` table may list)."""
+    out = {}
+    for contacts, spec in (("paper", PAPER), ("unilateral", UNI)):
+        default, chart = default_laws(spec), spec.charts
+        out[contacts] = {}
+        for m in spec.modes:
+            flat = chart[m].angles[0] == -1 or spec.held[m][0]  # a flat stance foot (the chart's or hl's row)
+            free = not any(spec.held[m][1:]) and spec.like[m] in ("kl", "hl", "hs")
+            ok = {"spring_damper": True, "symmetries": bool(spec.symmetries[m][0]), "scuffing": free,
+                  "lambda_zeroing": m in spec.lambdas, "saturated_ankle": bool(flat)}
+            out[contacts][m] = {"default": list(default[m]), "allowed": [k for k in LAWS if ok[k]]}
+    return out
 
 
-def _rel(a):
-    """(stance ankle, hip, knee, swing ankle) relative angles of the link angles."""
-    return jnp.stack([a[1] - a[0], a[3] - a[2], a[4] - a[3], a[4] - a[5]])
-
-
-def _lagrangian(angles, heel):
-    return PointMasses(lambda q, p: chain(_angles_of(angles, q), heel, p)["masses"], _masses, lambda p: p.g)
-
-
-def _flat_or_zero(i):
-    return jnp.where(i == -1, -HALF_PI, 0.0)
-
-
-_SWING_TOE = ("swing_toe_normal", "swing_toe_friction")
-_OWN = ("heel_normal", "virtual_heel") + _SWING_TOE  # outputs of some domains only
-
-
-def _traced(d, t):
-    """The domain index and the time as arrays: through ``eqx.filter_jit`` a Python
-    int or float would be static, and every new one would compile the table again."""
-    return jnp.asarray(d), jnp.asarray(t, float)
-
-
-class Cycle(Modes):
-    """The biped's five domains (``ORDER``) as one mode table: the equations of
-    ``DOMAINS`` and ``RESETS`` (a test holds them equal), written once over the
-    padded coordinates. ``memory`` is ``(t0, lambda_0, s0)`` of the domain's entry
-    (``s0``: the lambda law's phase, the hip's forward position, at entry).
-
-    The closed loop and the methods built on it are each one ``eqx.filter_jit``
-    function: inside a step they are traced once per transformation (primal,
-    jvp, vmap) and lowered as one function called from every site, not re-traced
-    at each of them (the step's trace 6.2 -> 2.4 s, its ``jacfwd`` 25 -> 4.5 s; the
-    answers are bitwise the same; XLA inlines them again, so compile time is not
-    changed). The public methods take the domain index and the time as arrays
-    (a Python ``int`` or ``float`` is turned into one first), so calling them for
-    another domain or time does not compile them again."""
-
-    table: tuple = eqx.field(static=True)  # ((column, nested tuple with a row per domain), ...)
-    rates: tuple = eqx.field(static=True)
-    phase_rates: tuple = eqx.field(static=True)
-    dims: tuple[int, ...] = eqx.field(static=True)
-    failures: tuple[str, ...] = eqx.field(static=True)
-    max_duration: float = eqx.field(static=True, default=2.0)
-
-    def row(self, d) -> dict:
-        """Domain ``d``'s row: ``{column: array}``."""
-        return {k: jnp.asarray(v)[d] for k, v in self.table}
-
-    @eqx.filter_jit
-    def _terms(self, d, x, p) -> dict:
-        """Domain ``d``'s mechanics and its base laws' input at ``x``. One Jacobian
-        of every mass and contact point gives ``M, C qd, N`` (as :class:`PointMasses`)
-        and the contact rows ``A, Adot qd``; ``M^-1 A^T`` serves every multiplier."""
-        r = self.row(d)
-        q, qd = split(x)
-
-        def points(q_, p_=p):  # (14 + 3,): the masses, then stance heel y, swing toe x, y
-            f = chain(_angles_of(r["angles"], q_), r["heel"], p_)
-            return jnp.concatenate([f["masses"].reshape(-1), f["s_heel"][1:2], f["ns_toe"]])
-
-        J = jax.jacfwd(points)(q)
-        Jdqd = point_velocity_derivative(points, q, qd, p)
-        M, Cqd, N, extras = point_mass_terms(J[:14], Jdqd[:14], _masses(p), p.g)
-        M = M + jnp.diag(jnp.where(r["active"], 0.0, 1.0))
-        h = Cqd + N
-        A, a, B = J[14:], Jdqd[14:], r["B"]
-        Minv = linalg.spd_solve(M, jnp.concatenate([A.T, h[:, None], B], axis=1))  # one solve
-        # the base laws, summed in the order of CONTROLS: spring-damper at both
-        # ankles, (partial) controlled symmetries (B's block is constant: its
-        # inverse is in the table), scuffing prevention
-        rest = p.theta0 + jnp.stack([p.dtheta0_stance, 0.0, 0.0, 0.0])
-        sd = -p.k * (_rel(_angles_of(r["angles"], q)) - rest) - p.c * (B.T @ qd)
-        u = jnp.stack([sd[0], jnp.zeros(()), jnp.zeros(()), sd[3]])
-        Js = jax.jacfwd(points)(q + p.gamma * r["cs_shift"])[:14]
-        N_shifted = point_mass_terms(Js, jnp.zeros(14), _masses(p), p.g)[2]
-        u = u + r["cs_gain"] @ (N - N_shifted)
-        pts = chain(_angles_of(r["angles"], q), r["heel"], p)
-        h_toe = jnp.where(r["scuff"], pts["ns_toe"][1], 0.0)
-        scuff = jnp.where(r["scuff"], SCUFF_SIGN * p.alpha * jnp.exp(-p.rho * h_toe), 0.0)
-        u = u + jnp.stack([jnp.zeros(())] * 3 + [scuff])
-        return dict(r=r, q=q, qd=qd, pts=pts, A=A, a=a, B=B, u=u, extras=extras,
-                    MinvAT=Minv[:, :3], Minvh=Minv[:, 3], MinvB=Minv[:, 4:])
-
-    @staticmethod
-    def _multipliers(T, fs, rows):
-        """Multipliers of the contact rows ``rows`` alone (the others read 0) for the
-        generalised forces ``M fs``, ``fs = M^-1 f`` of shape ``(n, k)``, with the
-        ``Adot qd`` term in column ``j`` times ``use_a[j]``: :func:`~jaxwalk.hybrid.multiplier`."""
-        f, use_a = fs
-        w = jnp.where(rows, 1.0, 0.0)
-        G = w[:, None] * (T["A"] @ T["MinvAT"]) * w[None, :] + jnp.diag(1.0 - w)
-        rhs = w[:, None] * (T["A"] @ f - T["a"][:, None] * use_a[None, :])
-        return linalg.spd_solve(G, rhs)
-
-    @eqx.filter_jit
-    def _closed_loop(self, d, t, x, memory, p):
-        return self._loop(self._terms(d, x, p), t, memory, p)
-
-    def _loop(self, T, t, memory, p):
-        """The closed loop on the mechanics ``T`` of :meth:`_terms`: ``(T, u, qdd, lambda)``."""
-        r, u = T["r"], T["u"]
-        # lambda-zeroing (eq. 14): one more input at lz_j, so that the multiplier
-        # follows lambda_0 - a (t - t0) - b (x_hip - x_hip0); its gain s = d lambda / d u_j
-        e = r["lz_e"]
-        f_u = T["Minvh"] - T["MinvB"] @ u  # M^-1 (h - B u)
-        lz = self._multipliers(T, (jnp.stack([f_u, -T["MinvB"] @ e], 1), jnp.array([1.0, 0.0])), r["lz_rows"])
-        lam_u, s = r["lz_sel"] @ lz
-        rate, b = (jnp.stack([jnp.zeros(()) if n is None else getattr(p, n) for n in names]) @ r["rate_sel"]
-                   for names in (self.rates, self.phase_rates))
-        ref = memory[1] - rate * (t - memory[0]) - b * (T["pts"]["hip"][0] - memory[2])
-        v = (ref - lam_u) / jnp.where(r["lz_on"], s, 1.0)
-        v = jnp.where(r["lz_on"], p.lambda_zeroing * v, 0.0)
-        u = u + v * e
-        f = f_u - v * (T["MinvB"] @ e)
-        lam = self._multipliers(T, (f[:, None], jnp.ones(1)), r["held"])[:, 0]
-        qdd = -f + T["MinvAT"] @ lam  # M^-1 (B u - h + A^T lambda), A's free rows are 0 in lam
-        return T, u, qdd, lam
-
-    def _lz0(self, T):
-        r = T["r"]
-        f_u = T["Minvh"] - T["MinvB"] @ T["u"]
-        return r["lz_sel"] @ self._multipliers(T, (f_u[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
-
-    def enter(self, d, t0, x0, p):
-        return self._enter(*_traced(d, t0), x0, p)
-
-    @eqx.filter_jit
-    def _enter(self, d, t0, x0, p):
-        # one evaluation of the mechanics for the memory and the entry conditions
-        T = self._terms(d, x0, p)
-        lam0 = jnp.where(T["r"]["lz_on"] & ~T["r"]["lz_zero"], self._lz0(T), 0.0)
-        memory = jnp.stack([jnp.asarray(t0, float), lam0, T["pts"]["hip"][0]])
-        return memory, self._conditions(*self._loop(T, t0, memory, p), p)
-
-    def vector_field(self, d, t, x, memory, p):
-        return jnp.concatenate([split(x)[1], self._closed_loop(*_traced(d, t), x, memory, p)[2]])
-
-    def conditions(self, d, t, x, memory, p):
-        return self._conditions_at(*_traced(d, t), x, memory, p)
-
-    @eqx.filter_jit
-    def _conditions_at(self, d, t, x, memory, p):
-        return self._conditions(*self._closed_loop(d, t, x, memory, p), p)
-
-    @staticmethod
-    def _stance_reaction(T, qdd, lam, p):
-        """``(force (2,), moment about the origin, toe force (2,))``: the ground's on
-        the stance foot (as :func:`reactions`: all ground force less the held swing
-        toe's, 0 where it is free), from the point masses' momentum balance."""
-        J, Jdqd, m = T["extras"]
-        f = m.reshape(-1, 2) * ((J @ qdd + Jdqd).reshape(-1, 2) + jnp.stack([0.0, p.g]))
-        toe = lam[1:]
-        return f.sum(0) - toe, _cross(T["pts"]["masses"], f).sum() - _cross(T["pts"]["ns_toe"], toe), toe
-
-    def _conditions(self, T, u, qdd, lam, p):
-        r, pts = T["r"], T["pts"]
-        a = _angles_of(r["angles"], T["q"])
-        knee = a[4] - a[3]
-        guard = jnp.stack([knee, lam[0], pts["ns_heel"][1], pts["s_toe"][1], lam[2]]) @ r["guard_sel"]
-        F, Mst, toe = self._stance_reaction(T, qdd, lam, p)
-        heights = jnp.stack([pts["ns_toe"][1], pts["ns_heel"][1], pts["s_heel"][1]])
-        held_toe = r["held"][2]
-        values = jnp.stack([
-            pts["hip"][1] - p.fall_height * p.l,
-            jnp.min(jnp.where(r["points"], heights, jnp.inf)),
-            jnp.where(r["cp_toe"], jnp.minimum(F[1], toe[1]), F[1]),
-            knee,
-            jnp.where(held_toe, jnp.minimum(p.mu * F[1] - jnp.abs(F[0]), p.mu * toe[1] - jnp.abs(toe[0])),
-                      p.mu * F[1] - jnp.abs(F[0])),
-            jnp.minimum(Mst - pts["s_heel"][0] * F[1], pts["s_toe"][0] * F[1] - Mst) / p.l,
-        ])[: len(self.failures)]
-        return guard, jnp.where(r["failing"][: len(self.failures)], values, 1.0)
-
-    def reset(self, d, x, p):
-        return self._reset(jnp.asarray(d), x, p)
-
-    def outputs(self, d, t, x, memory, p):
-        return self._outputs(*_traced(d, t), x, memory, p)
-
-    @eqx.filter_jit
-    def _outputs(self, d, t, x, memory, p):
-        # the domains' outputs (jaxwalk.hybrid.domain, _diagnostics), written once
-        T, u, qdd, lam = self._closed_loop(d, t, x, memory, p)
-        r, pts, qd = T["r"], T["pts"], T["qd"]
-        J, _, m = T["extras"]
-        masses = m[::2]
-        F, moment, toe = self._stance_reaction(T, qdd, lam, p)
-        heel = lam[0]  # 0 where free
-        rates = T["B"].T @ qd
-        v = (J @ qd).reshape(-1, 2)
-        f_final = T["Minvh"] - T["MinvB"] @ u  # the lambda law's multiplier at the input applied
-        virtual = r["lz_sel"] @ self._multipliers(T, (f_final[:, None], jnp.ones(1)), r["lz_rows"])[:, 0]
-        return {
-            "u": u, "lambda": lam, "power": u @ rates, "joint_power": u * rates,
-            "energy": 0.5 * jnp.sum(masses * jnp.sum(v**2, axis=-1)) + p.g * jnp.sum(masses * pts["masses"][:, 1]),
-            "stance_normal": F[1], "stance_friction": jnp.abs(F[0]) / F[1],
-            "stance_cop": moment / F[1] - pts["s_heel"][0],
-            "foot_flat": jnp.asarray([float(n in FLAT_FOOT) for n in ORDER])[d],
-            "sole_length": p.r_h + p.r_t, "friction_limit": p.mu, "point_normal": F[1] - heel,
-            "hip_height": pts["hip"][1], "swing_toe_height": pts["ns_toe"][1],
-            "swing_heel_height": pts["ns_heel"][1], "heel_normal": heel, "virtual_heel": virtual,
-            "swing_toe_normal": toe[1], "swing_toe_friction": jnp.abs(toe[0]) / toe[1],
-        }
-
-    def own_outputs(self, d: int, out):
-        name = ORDER[d]
-        inputs = np.asarray([_JOINT_NAMES["kl"].index(j) for j in _JOINT_NAMES[name]])  # kl: every input
-        held = np.flatnonzero(_ROWS[name][3])  # the contact rows the domain holds: its multipliers
-        own = {"hl": ("heel_normal",), "hs": ("virtual_heel",), "ts": _SWING_TOE, "tl": _SWING_TOE}.get(name, ())
-        mine = {k: v for k, v in out.items() if k not in _OWN or k in own}
-        return {**mine, "u": out["u"][..., inputs], "joint_power": out["joint_power"][..., inputs],
-                "lambda": out["lambda"][..., held]}
-
-    @eqx.filter_jit
-    def _reset(self, d, x, p):
-        r = self.row(d)
-        q, qd = split(x)
-        zero = lambda i: jnp.zeros(i.shape)
-        qe, qde = _take(q, r["embed"], zero), _take(qd, r["embed"], zero)
-
-        def kappa(q_):
-            f, a = chain(_angles_of(r["r_angles"], q_), r["r_heel"], p), _angles_of(r["r_angles"], q_)
-            return jnp.concatenate([(a[4] - a[3])[None], f["ns_heel"], f["s_toe"][1:2], f["ns_toe"]])
-
-        M = _lagrangian(r["r_angles"], r["r_heel"]).mass_matrix(qe, p)
-        M = M + jnp.diag(jnp.where(r["r_active"], 0.0, 1.0))
-        qde = plastic_impact(M, jax.jacfwd(kappa)(qe), qde, r["kappa"])
-        return jnp.concatenate([_take(qe, r["project"], _flat_or_zero), _take(qde, r["project"], zero)])
-
-
-def _tuples(v):
-    return tuple(_tuples(e) for e in v) if isinstance(v, list) else v
-
-
-def cycle(ground_checks: bool = False) -> Cycle:
-    """The mode table of :func:`build`'s walker."""
-    table = tuple((k, _tuples(v)) for k, v in _table(ground_checks).items())
-    rates = tuple(_ROWS[n][12] for n in ORDER)
-    return Cycle(table, rates, tuple(PHASE_RATES.get(n) for n in ORDER), tuple(_ROWS[n][2] for n in ORDER),
-                 _FAILURES if ground_checks else _FAILURES[:4])
-
-
-def build(ground_checks: bool = False) -> HybridModel:
-    """The walker. ``ground_checks=True`` adds the failures ``slip`` (friction ratio
-    above ``p.mu`` at the stance foot or the held toe) and ``tip`` (centre of
-    pressure off a flat stance foot: kl, hl, tl) to every domain; they are off by
-    default because the paper does not enforce them (and they cost compile time).
-    ``fall``, ``scuff``, ``contact_pull`` and ``hyperextension`` are always on."""
-    domains = DOMAINS if not ground_checks else {n: _domain(n, True) for n in DOMAINS}
+def build(ground_checks: bool = False, contacts: str = "paper", laws: tuple = ()) -> HybridModel:
+    """The walker. ``contacts``: ``"paper"``, the paper's fixed cycle of five modes
+    (its failures ``fall``, ``scuff``, ``contact_pull``, ``hyperextension``), or
+    ``"unilateral"``, contacts and knee stops as unilateral constraints, the graph of
+    modes above (its failures ``fall`` and ``slip``, and the transitions' statuses).
+    ``ground_checks=True`` adds, on the paper's cycle, ``slip`` (friction ratio above
+    ``p.mu`` at the stance foot or the held toe) and ``tip`` (centre of pressure off a
+    flat stance foot: kl, hl, tl), off by default because the paper does not enforce
+    them (and they cost compile time); under unilateral contacts both are part of the
+    physics already (``slip`` is on, a centre of pressure off the sole is a release).
+    ``laws``: ``((mode, (law names, ...)), ...)`` for the modes whose laws differ from
+    the rule (:func:`law_choices`)."""
+    laws = dict(laws)
+    if contacts not in OPTIONS["contacts"]:
+        raise ValueError(f"contacts must be one of {', '.join(OPTIONS['contacts'])}, got {contacts!r}")
+    if contacts == "unilateral":
+        return HybridModel(
+            name="knees_feet_unilateral",
+            section=Section(SECTION, _embed, _project),
+            skeleton=_skeleton(MODES_U),
+            advance=advance_unilateral,
+            weight=lambda p: jnp.sum(_masses(p)) * p.g,
+            measures=Measures(_MEASURES_U, _measures_unilateral, tuple(FEASIBILITY_U)),
+            modes=graph(laws),
+        )
     return HybridModel(
         name="knees_feet" if not ground_checks else "knees_feet_ground",
-        domains=tuple(domains[n] for n in ORDER),
         section=Section(SECTION, _embed, _project),
         skeleton=skeleton,
         advance=advance,
         weight=lambda p: jnp.sum(_masses(p)) * p.g,
         measures=Measures(_MEASURES, _measures, tuple(FEASIBILITY)),
-        modes=cycle(ground_checks),
+        modes=cycle(ground_checks, laws),
     )
 
 

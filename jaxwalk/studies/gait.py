@@ -43,7 +43,7 @@ def run(job: Job, out=None) -> GaitResult:
     from ..analysis.fixedpoint import eigenvalues, find_gait, gait_status
     from ..progress import note
     from ..simulate import trajectory
-    from .records import failure_of, feasibility_of, finite_or_none, named, segments_of
+    from .records import durations_of, failure_of, feasibility_of, finite_or_none, named, segments_of
 
     cfg = job.cfg
     model, p, solver = cfg.model, cfg.params, cfg.solver
@@ -69,7 +69,7 @@ def run(job: Job, out=None) -> GaitResult:
         "iterations": int(gait.iterations),
         "failure": failure_of(model, info),
         "period": float(jnp.sum(info.durations)) if ok else None,
-        "durations": named(model.domain_names, info.durations) if ok else None,
+        "durations": durations_of(model, info) if ok else None,
         "step_length": float(model.step_length(info, p)) if ok else None,
         "eigenvalues": [[float(e.real), float(e.imag)] for e in eig] if ok else None,
         "eigenvalue_magnitudes": [float(abs(e)) for e in eig] if ok else None,

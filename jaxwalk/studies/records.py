@@ -5,7 +5,7 @@ floats, ready for ``summary.json``)."""
 import jax.numpy as jnp
 import numpy as np
 
-from ..simulate import trajectory
+from ..simulate import ran, trajectory
 from ..status import NEWTON, OK, name
 
 
@@ -20,14 +20,31 @@ def named(names, values) -> dict:
     return {n: float(v) for n, v in zip(names, np.asarray(values))}
 
 
+def durations_of(model, info) -> dict:
+    """``{mode: seconds}`` over a step's visits (a mode visited twice: the sum), in
+    the order first visited."""
+    out = {}
+    for j, i in ran(info):
+        n = model.domain_names[i]
+        out[n] = out.get(n, 0.0) + float(info.durations[j])
+    return out
+
+
+def sequence_of(model, info) -> list:
+    """The step's visits: ``[{"mode", "entry" (s since the step began), "duration"}, ...]``."""
+    return [{"mode": model.domain_names[i], "entry": float(info.t_entry[j]), "duration": float(info.durations[j])}
+            for j, i in ran(info)]
+
+
 def step_record(model, p, k, z_next, info) -> dict:
-    names = model.domain_names[info.first :]
     rec = {
         "step": k,
         "status": name(info.status),
-        "durations": named(names, info.durations),
+        "durations": durations_of(model, info),
         "period": float(jnp.sum(info.durations)),
     }
+    if not model.table.cycle:
+        rec["sequence"] = sequence_of(model, info)
     if int(info.status) == OK:
         rec["state"] = named(model.section.coordinates, z_next)
         rec["step_length"] = float(model.step_length(info, p))
@@ -48,7 +65,7 @@ def segments_of(model, p, solver, infos, n=40, extremes=None):
         per = {}
         for i, ts, xs, outs in trajectory(model, info, p, solver, n):
             segs.append((k, i, np.asarray(ts) + t0, np.asarray(xs)))
-            per[model.domains[i].name] = {
+            per[model.domain_names[i]] = {
                 key: [finite_or_none(np.min(v)), finite_or_none(np.max(v))]
                 for key, v in ((key, np.asarray(v)) for key, v in outs.items()) if v.ndim == 1
             }
@@ -63,13 +80,14 @@ def failure_of(model, info) -> dict | None:
     """``{"domain", "time", "state"}`` where a step failed (``None`` if it did not)."""
     if int(info.status) == OK:
         return None
-    i = int(info.failed_domain)
-    d, j = model.domains[i], i - info.first
-    x, n = info.x_exit[j], len(d.coordinates)
+    j, i = ran(info)[-1]  # the last visit: the one that failed
+    modes = model.table
+    coords, x = modes.coordinates[i], np.asarray(modes.unpad(info.x_exit[j], i))
+    n = len(coords)
     return {
-        "domain": d.name,
+        "domain": modes.names[i],
         "time": float(info.t_entry[j] + info.durations[j]),
-        "state": {**named(d.coordinates, x[:n]), **named([f"{c}_dot" for c in d.coordinates], x[n:])},
+        "state": {**named(coords, x[:n]), **named([f"{c}_dot" for c in coords], x[n:])},
     }
 
 

@@ -142,7 +142,7 @@ def ground_check(model, p, samples) -> dict:
     out = {}
     foot = float(p.r_h + p.r_t)
     for i, ts, xs, o in samples:
-        name = model.domains[i].name
+        name = model.domain_names[i]
         rec = {
             "min_normal_N": float(np.min(o["stance_normal"])),
             "max_friction_ratio": float(np.max(o["stance_friction"])),
