@@ -28,10 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import models
-
-
-class ConfigError(ValueError):
-    """A bad config: the message is one line that names the field."""
+from .errors import ConfigError
 
 
 # Integration methods (the keys of jaxwalk.simulate.METHODS; a test keeps them equal).

@@ -1,5 +1,6 @@
-"""The package's shape: no module imports another's private name, the modules'
-import-time graph has no cycle, and checking a config imports no JAX."""
+"""The package's shape: no module imports another's private name; the module graph,
+imports inside functions included, has no cycle; the lowest layer imports nothing
+above it and the models no analysis; checking a config imports no JAX."""
 
 import ast
 import subprocess
@@ -56,23 +57,25 @@ def test_no_module_imports_a_private_name_of_another():
     assert not bad, bad
 
 
-def test_the_import_time_graph_has_no_cycle():
-    mods = _modules()
-    graph = {}
+def _graph() -> dict[str, set[str]]:
+    """``{module: the jaxwalk modules it imports}``, counting every import, at its top
+    or inside a function (``from . import x`` counts as an import of ``x``)."""
+    mods, graph = _modules(), {}
     for name, path in mods.items():
-        deps = set()
-        for mod, names in _imports(name, path, top_only=True):
-            for target in [mod] + [f"{mod}.{n}" for n in names]:
-                if target in mods and target != name:
-                    deps.add(target)
-        graph[name] = deps
-    state, cycle = {}, []
+        graph[name] = {t for mod, names in _imports(name, path, top_only=False)
+                       for t in [mod] + [f"{mod}.{n}" for n in names] if t in mods and t != name}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """A cycle through each back edge of a depth-first search (none iff the graph has no cycle)."""
+    state, found = {}, []
 
     def visit(n, trail):
         state[n] = "open"
         for m in sorted(graph[n]):
-            if state.get(m) == "open" and not (m == n.rpartition(".")[0] or n.startswith(m + ".")):
-                cycle.append(trail + [m])
+            if state.get(m) == "open":
+                found.append(trail[trail.index(m):] + [m])
             elif m not in state:
                 visit(m, trail + [m])
         state[n] = "done"
@@ -80,7 +83,46 @@ def test_the_import_time_graph_has_no_cycle():
     for n in sorted(graph):
         if n not in state:
             visit(n, [n])
-    assert not cycle, cycle
+    return found
+
+
+def test_the_module_graph_has_no_cycle_counting_imports_inside_functions():
+    assert not _cycles(_graph()), _cycles(_graph())
+
+
+def test_the_cycle_check_finds_a_cycle_closed_inside_a_function():
+    """The check itself: the circle store -> config -> models -> analysis -> store
+    that function-level imports once closed is found."""
+    graph = {"store": {"config"}, "config": {"models"}, "models": {"analysis"}, "analysis": {"store"}, "cli": {"store"}}
+    assert _cycles(graph) == [["analysis", "store", "config", "models", "analysis"]]
+
+
+# The lowest layer: an error, atomic writes, hashing, JSON. It imports nothing of
+# jaxwalk's but itself, so every other layer may use it.
+LOWEST = {"jaxwalk.errors", "jaxwalk.store"}
+
+
+def test_the_lowest_layer_imports_nothing_above_it():
+    graph = _graph()
+    assert {m: graph[m] - LOWEST for m in LOWEST} == {m: set() for m in LOWEST}
+    assert graph["jaxwalk.errors"] == set()
+
+
+def test_the_model_registry_and_the_models_import_no_analysis():
+    """What a model is (its schema, its quantities' names) sits below what is done
+    with it: the registry and the zoo import nothing of jaxwalk.analysis, directly
+    or through other modules."""
+    graph = _graph()
+
+    def below(n, seen):
+        for m in graph[n] - seen:
+            seen.add(m)
+            below(m, seen)
+        return seen
+
+    for name in [m for m in graph if m == "jaxwalk.models" or m.startswith("jaxwalk.models.")]:
+        reached = below(name, set())
+        assert not {m for m in reached if m.startswith("jaxwalk.analysis")}, (name, sorted(reached))
 
 
 def test_checking_every_shipped_config_imports_no_jax():

@@ -26,43 +26,11 @@ from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array
 
 from ..hybrid.graph import HybridModel
+from ..quantity_names import GENERIC, SECOND_ORDER, failures, known_quantities  # noqa: F401  (re-exported)
 from .fixedpoint import linearise
 from .lyapunov import invariant_radius
 from ..simulate import Solver, sample_domain, sample_mode, step
 from ..status import OK
-
-GENERIC = {
-    "spectral_radius": "largest |eigenvalue| of the linearised step map",
-    "period": "step period [s]",
-    "step_length": "distance between successive stance contacts [m]",
-    "speed": "step_length / period [m/s]",
-    "cost_of_transport": "int sum_j |u_j w_j| dt / (m g step_length) over one step",
-    "basin_radius": "radius (in the optimize.basin_scale units of jaxwalk basin's survival radii) of the "
-                    "largest perturbation ball that a Lyapunov function of the linearised step map proves "
-                    "safe from every failure margin (jaxwalk.analysis.lyapunov; 0 if unstable)",
-}
-# quantities of dP/dz: their derivative in the parameters is second order
-SECOND_ORDER = ("spectral_radius", "basin_radius")
-
-
-def known_quantities(model: HybridModel) -> dict[str, str]:
-    """``{name: description}`` of every quantity ``quantities`` can give for ``model``."""
-    out = dict(GENERIC)
-    for d in model.domain_names:
-        out[f"duration_{d}"] = f"time in domain {d} [s]"
-        out[f"share_{d}"] = f"fraction of the step in domain {d}"
-    for name in failures(model):
-        out[f"margin_{name}"] = f"least value of the failure function {name!r} inside the step's domains (> 0: away from it)"
-    if model.measures is not None:
-        out.update(dict(model.measures.docs))
-    if model.weight is None:
-        out.pop("cost_of_transport")
-    return out
-
-
-def failures(model: HybridModel) -> tuple[str, ...]:
-    """The names of the model's failure functions, each once, in domain order."""
-    return tuple(dict.fromkeys(n for d in model.domains for n, _ in d.failures))
 
 
 def _sampled(S: dict, k: str):

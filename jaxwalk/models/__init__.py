@@ -5,7 +5,7 @@
 domain coordinates, options, gait quantities) as plain data, read from
 ``schema.json`` beside this file without importing JAX, so that a bad config is
 refused in milliseconds. An entry whose model file (or ``params.py``,
-``analysis/sensitivity.py``) changed since it was written is derived by importing
+``quantity_names.py``) changed since it was written is derived by importing
 the model instead; ``python -m jaxwalk.models`` rewrites the file and
 a test checks it is current.
 """
@@ -75,7 +75,7 @@ def _from_file(path: str):
 def _source_hash(name: str) -> str:
     model = Path(name) if name.endswith(".py") else _HERE / f"{name}.py"
     h = hashlib.sha256()
-    for f in (model, _HERE.parent / "params.py", _HERE.parent / "analysis" / "sensitivity.py"):
+    for f in (model, _HERE.parent / "params.py", _HERE.parent / "quantity_names.py"):
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
@@ -84,8 +84,8 @@ def derive(name: str) -> dict:
     """The schema of model ``name``, read off the imported model (imports JAX)."""
     import itertools
 
-    from ..analysis.sensitivity import known_quantities
     from ..params import specs
+    from ..quantity_names import known_quantities
 
     module = get(name)
     model = module.MODEL
