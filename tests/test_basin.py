@@ -273,12 +273,19 @@ def test_shipped_basin_configs_are_valid():
 
 @pytest.mark.parametrize("name", ["compass", "kneed", "simplest", "knees_feet"])
 def test_every_model_keys_the_batch_runner_cache(name):
-    # batch_runner is cached on (model, solver, devices): a model holding an
-    # unhashable field (the biped's measures once held a dict) could not be basined
+    """batch_runner is cached on (model, solver, devices): a model holding an
+    unhashable field (the biped's measures once held a dict) could not be basined,
+    and one hashed by identity would compile again for every equal copy. A copy of
+    the model, another object equal field by field, and a new equal Solver find the
+    program already built."""
+    import copy
+
     from jaxwalk.batch import batch_runner
     from jaxwalk.models import get
 
     model = get(name).MODEL
-    assert hash(model) == hash(get(name).MODEL)
+    twin = copy.copy(model)
+    assert twin is not model and twin == model and hash(twin) == hash(model)
     f, sharding = batch_runner(model, jw.Solver(), (jax.devices()[0],))
-    assert callable(f)
+    again, _ = batch_runner(twin, jw.Solver(), (jax.devices()[0],))
+    assert callable(f) and again is f

@@ -3,13 +3,20 @@
 import json
 import os
 
+import numpy as np
+
+from conftest import gait
+
+from jaxwalk.analysis import eigenvalues, gait_status
 from jaxwalk.cli import main
+from jaxwalk.config import load
+from jaxwalk.studies.walk import GIF_STEPS
 
 
 def test_simulate_writes_states_durations_and_status_per_step(tmp_path):
-    assert main(["simulate", "configs/compass.toml", "--steps", "3", "--out", str(tmp_path)]) == 0
+    assert main(["simulate", "configs/compass.toml", "--steps", "8", "--out", str(tmp_path)]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["status"] == "ok" and s["steps_completed"] == 3 and len(s["steps"]) == 3
+    assert s["status"] == "ok" and s["steps_completed"] == 8 and len(s["steps"]) == 8
     assert s["coordinates"] == ["th_st", "thd_st", "thd_sw"] and s["domains"] == ["ss"]
     for k, rec in enumerate(s["steps"], 1):
         assert rec["step"] == k and rec["status"] == "ok"
@@ -17,17 +24,27 @@ def test_simulate_writes_states_durations_and_status_per_step(tmp_path):
         assert rec["durations"]["ss"] > 0.5 and rec["step_length"] > 0.2
         lo, hi = rec["outputs"]["ss"]["energy"]  # passive: energy constant over the step
         assert abs(hi - lo) < 1e-8 * abs(hi)
-    # the passive gait is stable: the guess converges towards it, step by step
-    first, last = s["steps"][0]["state"], s["steps"][-1]["state"]
-    assert abs(last["th_st"] - 0.32338856) < abs(first["th_st"] - 0.32338856)
+    # the passive gait (Newton's, from the same config) is stable: the walk from the
+    # guess ends closer to it in every coordinate. Not step by step: the first step
+    # throws thd_sw 0.24 rad/s off (the multipliers are a complex pair, |.| = 0.58)
+    # (conftest's compass gait, shared with other tests: compass.toml's parameters are
+    # the model's defaults, its slope written to 13 digits)
+    cfg, (module, p, g) = load("configs/compass.toml"), gait("compass")
+    for name, v in cfg.raw["params"].items():
+        assert abs(v - float(getattr(p, name))) < 1e-12, name
+    assert gait_status(g, 1e-10) == "converged" and np.max(np.abs(eigenvalues(g.jacobian))) < 1
+    z_star = np.asarray(g.z)
+    walk = [[cfg.raw["initial"][c] for c in s["coordinates"]]] + [[r["state"][c] for c in s["coordinates"]]
+                                                                   for r in s["steps"]]
+    assert np.all(np.abs(np.array(walk[-1]) - z_star) < np.abs(np.array(walk[0]) - z_star)), (walk, z_star)
     for f in ("angles.png", "stick.png"):
         assert (tmp_path / f).stat().st_size > 1000
     from PIL import Image
 
-    # 3 steps of one domain, 6 frames each; Pillow merges a frame identical to the one
-    # before (the pose at each impact ends one step and starts the next)
+    # the first 5 steps of one domain, 6 frames each; Pillow merges a frame identical to
+    # the one before (the pose at each impact ends one step and starts the next)
     with Image.open(tmp_path / "walk.gif") as gif:
-        assert 18 - 2 <= gif.n_frames <= 18
+        assert 6 * GIF_STEPS - (GIF_STEPS - 1) <= gif.n_frames <= 6 * GIF_STEPS
 
 
 def test_simulate_of_a_falling_walker_names_the_failure(tmp_path):

@@ -1,5 +1,5 @@
 """A bad-input fuzzer: malformed configs and command lines, drawn from the config
-schema, each refused with exit 2 and one line naming the field or argument, fast,
+schema, each refused with exit 2 and one line naming the field or argument,
 before anything is written.
 
 Each example starts from a valid config of a command (compass: simulate,
@@ -7,26 +7,29 @@ fixedpoint, continue, basin, search; the paper's biped: optimize) and breaks it 
 exactly one way: a field of a wrong type, outside its range, NaN or infinite, an
 unknown key, broken TOML, a bad ``--set``, a bad ``--out`` or a bad argument. Every
 mutation is invalid by construction (``MUTATIONS``), so exit 2 is the only right
-answer. Runs in-process (``jaxwalk.cli.main``), so the time per case is that of
-the validation alone.
+answer. Runs in-process (``jaxwalk.cli.main``). How fast a refusal is, is measured,
+not asserted: ``experiments/first_hour/bad_inputs.py`` times each case in a
+process of its own (``bad_inputs.md``); tests/test_first_hour.py checks that a
+config error is refused before JAX is imported.
 """
 
 import contextlib
+import importlib
 import io
 import math
 import tempfile
-import time
 import tomllib
 from pathlib import Path
+from unittest import mock
 
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, event, given, settings, target  # noqa: E402
+from hypothesis import HealthCheck, event, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from jaxwalk import models  # noqa: E402
-from jaxwalk.cli import main  # noqa: E402
+from jaxwalk.cli import COMMANDS as STUDY_OF, main  # noqa: E402
 from jaxwalk.studies.walk import MAX_STEPS  # noqa: E402
 from jaxwalk.config import SECTIONS  # noqa: E402
 
@@ -51,6 +54,7 @@ SETS = [("params.gamma", "--set"), ("=1", "--set"), ("params..gamma=1", "--set")
         ("params.gamma=abc", "params.gamma"), ("params.hip_mass=-1", "params.hip_mass"), ("base=nope.toml", "base"),
         ("solver.method=rk4", "solver.method"), ("params.nope=1", "params.nope"), ("initial.th_st=100", "initial.th_st")]
 COMMANDS = ("simulate", "fixedpoint", "continue", "basin", "search", "optimize")
+STUDIES = [importlib.import_module(f"jaxwalk.studies.{STUDY_OF[c][0]}") for c in COMMANDS]
 WRONG_TYPES = st.sampled_from(["five", True, [1.0, 2.0], {"x": 1}])
 NONFINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 
@@ -204,7 +208,7 @@ def cases(draw):
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(cases())
-def test_bad_input_gives_exit_2_one_line_naming_it_fast_and_writes_nothing(case):
+def test_bad_input_gives_exit_2_one_line_naming_it_and_writes_nothing(case):
     command, kind, text, args, name = case
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
@@ -216,19 +220,20 @@ def test_bad_input_gives_exit_2_one_line_naming_it_fast_and_writes_nothing(case)
             out = {"--out:file": d / "file", "--out:below": d / "file" / "below",
                    "--out:proc": Path("/proc/jaxwalk-fuzz")}[name]
             name = "--out"
-        err, t = io.StringIO(), time.time()
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        err = io.StringIO()
+        # refused before the work: a study's run() is never entered
+        began = contextlib.ExitStack()
+        for study in STUDIES:
+            began.enter_context(mock.patch.object(study, "run", side_effect=AssertionError(f"{study.__name__}.run began")))
+        with began, contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
             try:
                 code = main([command, str(cfg), "--out", str(out), *args])
             except SystemExit as e:
                 code = e.code
-        took = time.time() - t
         event(f"{command}: {kind}")
         event(f"exit {code}")
-        target(took, label="seconds per case")
         lines = err.getvalue().splitlines()
         assert code == 2, (case, err.getvalue())
         assert len(lines) == 1 and lines[0].startswith("jaxwalk: error: ") and "Traceback" not in lines[0], lines
         assert name in lines[0], (name, lines[0])
-        assert took < 2.0, (case, took)
         assert not out.is_dir() or not any(out.iterdir()), list(out.iterdir())

@@ -1,6 +1,5 @@
 """Mechanics by autodiff against hand derivations."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -76,8 +75,19 @@ def test_holonomic_multiplier_of_a_cartesian_pendulum_is_the_rod_tension():
 
 
 @KINDS
-def test_point_mass_kinetic_energy_is_quadratic_form_of_mass_matrix(kind):
+def test_double_pendulum_energies_equal_hand_derived(kind):
+    """T = (m1 + m2) l1^2 w1^2 / 2 + m2 l1 l2 cos(q1 - q2) w1 w2 + m2 l2^2 w2^2 / 2 and
+    V = -(m1 + m2) g l1 cos q1 - m2 g l2 cos q2 (angles from the downward vertical),
+    at random states; and T = qd^T M qd / 2 with the mass matrix, which on the
+    point-mass path comes from the position Jacobians (J^T m J), not from T."""
     L = _double_pendulum(kind)
-    q, qd = jnp.array([0.3, -1.1]), jnp.array([2.0, -0.5])
-    np.testing.assert_allclose(L.kinetic(q, qd, None), 0.5 * qd @ L.mass_matrix(q, None) @ qd, rtol=1e-14)
-    assert jax.jacfwd(lambda q: L.potential(q, None))(q).shape == (2,)
+    rng = np.random.default_rng(2)
+    for q, qd in zip(rng.uniform(-3, 3, (5, 2)), rng.uniform(-4, 4, (5, 2))):
+        c = np.cos(q[0] - q[1])
+        hand_t = 0.5 * (m1 + m2) * l1**2 * qd[0] ** 2 + m2 * l1 * l2 * c * qd[0] * qd[1] + 0.5 * m2 * l2**2 * qd[1] ** 2
+        hand_v = -(m1 + m2) * g * l1 * np.cos(q[0]) - m2 * g * l2 * np.cos(q[1])
+        q, qd = jnp.array(q), jnp.array(qd)
+        np.testing.assert_allclose(L.kinetic(q, qd, None), hand_t, rtol=1e-13)
+        np.testing.assert_allclose(L.potential(q, None), hand_v, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(L.energy(q, qd, None), hand_t + hand_v, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(0.5 * qd @ L.mass_matrix(q, None) @ qd, hand_t, rtol=1e-13)

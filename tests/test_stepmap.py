@@ -125,13 +125,34 @@ def test_state_past_its_guard_is_guard_order():
 
 
 def test_failed_lanes_in_a_batch_cost_no_steps_after_failure_and_do_not_poison_others():
+    """A batch of four lanes: the gait, a state that falls, a perturbed gait state
+    and a lane whose prior status is already a failure (how jaxwalk.batch idles a
+    lane). Each walking lane takes exactly the solver steps of its own unbatched
+    step (a fallen lane stops counting where it fell), the idle lane takes none and
+    keeps its state, and the walking lanes' answers are bitwise those of a batch
+    without the failures (the same program) and those of the unbatched step to a
+    few ulps (another program, other fusions)."""
     p = compass.Params()
     _, _, g = gait("compass")
-    zs = jnp.stack([g.z, jnp.array([0.32, 0.2, 1.8]), g.z])
-    z1, info = jax.jit(jax.vmap(lambda z: jw.step(compass.MODEL, z, p, TIGHT)))(zs)
-    assert [int(s) for s in info.status] == [0, CODE["fall"], 0]
-    np.testing.assert_allclose(z1[0], z1[2], atol=0)
-    np.testing.assert_allclose(z1[1], zs[1])  # a failed step returns its input
+    fall, near = jnp.array([0.32, 0.2, 1.8]), g.z + jnp.array([0.01, -0.02, 0.03])
+    zs = jnp.stack([g.z, fall, near, g.z])
+    prior = jnp.array([0, 0, 0, CODE["fall"]])
+    vstep = jax.jit(jax.vmap(lambda z, st: jw.step(compass.MODEL, z, p, TIGHT, prior=st)))
+    z1, info = vstep(zs, prior)
+    assert [int(s) for s in info.status] == [0, CODE["fall"], 0, CODE["fall"]]
+    one = jax.jit(lambda z: jw.step(compass.MODEL, z, p, TIGHT))
+    for i in range(3):
+        zi, ii = one(zs[i])
+        assert int(ii.status) == int(info.status[i])
+        np.testing.assert_array_equal(info.num_steps[i], ii.num_steps)  # no step after the fall
+        np.testing.assert_allclose(z1[i], zi, rtol=0, atol=1e-12)
+    assert int(info.num_steps[1].sum()) > 0 and not np.any(info.num_steps[3])  # idle: integrates nothing
+    np.testing.assert_array_equal(z1[1], zs[1])  # a failed step returns its input
+    np.testing.assert_array_equal(z1[3], zs[3])
+    healthy, hinfo = vstep(zs.at[1].set(near).at[3].set(g.z), jnp.zeros(4, int))
+    for i in (0, 2):
+        np.testing.assert_array_equal(z1[i], healthy[i])
+        np.testing.assert_array_equal(info.num_steps[i], hinfo.num_steps[i])
 
 
 @pytest.mark.parametrize("t0", [0.0, 0.6, 7.0])
