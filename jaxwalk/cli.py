@@ -8,6 +8,8 @@ A bad input (arguments, config, ``--set``, ``--out``) prints one line and exits 
 before JAX is imported or anything is written. A walker with no gait is an answer
 (exit 0, its status in ``summary.json``), not an error. Interrupted (Ctrl-C, SIGTERM):
 one line, exit 130 / 143; basin, search, optimize and reproduce resume when rerun.
+basin and search also run as several processes (:mod:`jaxwalk.distributed`); one
+that stops on an error leaves at once, so that the others do not wait for it.
 """
 
 import argparse
@@ -16,9 +18,11 @@ import os
 import signal
 import sys
 import time
+import traceback
 from pathlib import Path
 
-from .config import ConfigError
+from .distributed import Unreachable, joined, leave
+from .errors import ConfigError
 
 # command -> (its study in jaxwalk.studies, what it does)
 COMMANDS = {
@@ -126,6 +130,16 @@ def parser() -> argparse.ArgumentParser:
                        ("search", "of each pass; rerun once every part is done to go on")):
         sp[name].add_argument("--max-chunks", type=int, help="stop after this many new chunks (resume later)")
         sp[name].add_argument("--part", metavar="K/P", help=f"run only the chunks i with i mod P = K ({what})")
+        g = sp[name].add_argument_group("several processes (jax.distributed; docs/distributed.md)")
+        g.add_argument("--distributed", action="store_true",
+                       help="join a jax.distributed job, its cluster detected (SLURM, Open MPI): process K of P "
+                            "runs the chunks i mod P = K, process 0 writes the outputs")
+        g.add_argument("--coordinator", metavar="HOST:PORT",
+                       help="the explicit form: process 0's address (it runs the coordinator there)")
+        g.add_argument("--num-processes", type=int, metavar="P", help="with --coordinator: the number of processes")
+        g.add_argument("--process-id", type=int, metavar="K", help="with --coordinator: this process, 0 to P-1")
+        g.add_argument("--connect-timeout", type=float, metavar="S",
+                       help="seconds to reach the coordinator and for every process to join (default 300)")
     p = sub.add_parser("params", help="list a model's parameters: default, allowed range, meaning and unit")
     p.add_argument("model")
     p.set_defaults(fn=cmd_params)
@@ -220,6 +234,17 @@ def main(argv=None) -> int:
 
     progress.QUIET = args.quiet
     try:
+        return leave(_answer(args))
+    except BaseException:  # a bug: its traceback, and a process of several leaves at once
+        if joined():
+            traceback.print_exc()
+            leave(1)
+        raise
+
+
+def _answer(args) -> int:
+    """Run the command; an error it names is one line and an exit code."""
+    try:
         return args.fn(args)
     except ConfigError as e:
         print(f"jaxwalk: error: {e}", file=sys.stderr)
@@ -228,6 +253,9 @@ def main(argv=None) -> int:
         again = "; rerun the same command to resume" if args.command in RESUMABLE else ""
         print(f"jaxwalk: interrupted{again}", file=sys.stderr)
         return 130 if isinstance(e, KeyboardInterrupt) else 143
+    except Unreachable as e:
+        print(f"jaxwalk: error: {e}", file=sys.stderr)
+        return 1
     except OSError as e:
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
         print(f"jaxwalk: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)

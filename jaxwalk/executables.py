@@ -278,15 +278,18 @@ def _evict(folder: Path, keep: Path, limit: int | None = None):
 
 def _obtain(fn, k, static, treedef, leaves):
     """``(executable, output skeleton)`` of key ``k``: loaded from the folder, else
-    compiled (and saved there)."""
-    path = None if _DIR[0] is None else _DIR[0] / f"{fn.__name__}-{k}.exe"
+    compiled (and saved there). Not in a process of several (``jax.distributed``):
+    an executable is bound to its devices, and one saved by a process alone fails
+    there (``execute_sharded_on_local_devices``: 1 shard expected)."""
+    folder = None if jax.process_count() > 1 else _DIR[0]
+    path = None if folder is None else folder / f"{fn.__name__}-{k}.exe"
     if path is not None and path.exists():
         try:
             return _load(path)
         except Exception:  # written by another version, unreadable: compiled again
             pass
     compiled, skeleton, savable = _compile(fn, static, treedef, leaves)
-    if savable:
+    if savable and path is not None:
         try:
             _save(path, compiled, skeleton)
             _evict(path.parent, path)

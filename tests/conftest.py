@@ -8,6 +8,9 @@ import logging
 import os
 import re
 import shutil
+import socket
+import subprocess
+import sys
 import tempfile
 
 # The commands run in-process here turn on JAX's persistent compilation cache: give
@@ -96,3 +99,44 @@ def compass_field_hlo() -> str:
     d, x, p = module.MODEL.domains[0], jnp.asarray([0.3, -0.3, -1.0, -1.5]), module.Params()
     entry = d.entry(jnp.asarray(0.0), x, p)
     return jax.jit(lambda x: d.vector_field(0.0, x, entry, p)).lower(x).as_text().lower()
+
+
+def free_port() -> int:
+    """A TCP port nothing listens at now (the OS's choice)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def processes(argv: list, n: int, logs, caches) -> list[subprocess.Popen]:
+    """``jaxwalk *argv`` as processes ``0 .. n-1`` of one ``jax.distributed`` job on
+    localhost (JAX's own coordinator, in process 0, at a free port). Process ``k``
+    writes ``logs/p<k>.out`` and ``.err`` and keeps its compiled programs in
+    ``caches/<k>`` (one process per cache: never two writing it at once; a later
+    launch reuses it). This process's XLA settings are theirs; no cluster variable
+    of an enclosing job (SLURM, Open MPI) reaches them."""
+    port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("SLURM_", "OMPI_", "PMI_"))}
+    out = []
+    for k in range(n):
+        log = {f: open(os.path.join(logs, f"p{k}.{f}"), "w") for f in ("out", "err")}
+        out.append(subprocess.Popen(
+            [sys.executable, "-m", "jaxwalk.cli", *map(str, argv), "--quiet", "--coordinator", f"127.0.0.1:{port}",
+             "--num-processes", str(n), "--process-id", str(k)],
+            stdout=log["out"], stderr=log["err"], env={**env, "JAX_PLATFORMS": "cpu",
+                                                       "JAXWALK_CACHE": os.path.join(caches, str(k))}))
+        for f in log.values():
+            f.close()
+    return out
+
+
+def finish(procs: list[subprocess.Popen], timeout: float) -> list[int]:
+    """Their exit codes, each waited for at most ``timeout`` s (then all are killed:
+    a hang fails the test, it never stalls the suite)."""
+    try:
+        return [p.wait(timeout=timeout) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()

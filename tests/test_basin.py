@@ -6,13 +6,14 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import TIGHT, gait
+from conftest import TIGHT, finish, gait, processes
 
 import jaxwalk as jw
 from jaxwalk.batch import OUTCOME, run_batch
@@ -215,6 +216,110 @@ def test_a_run_split_into_parts_ends_with_the_same_arrays(cli_run, capsys):
     assert all(np.array_equal(ref[k], got[k]) for k in ref)
     assert main(["basin", cfg, "--out", str(out), "--part", "2/2"]) == 2
     assert "--part: expected K/P" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def caches(tmp_path_factory):
+    """The compiled programs of each process of the two-process runs, kept between them."""
+    return tmp_path_factory.mktemp("caches")
+
+
+def _chunks(out) -> list[str]:
+    return sorted(f.name for f in (out / "chunks").glob("chunk_*.npz"))
+
+
+def test_two_processes_give_the_arrays_of_one(cli_run, caches, tmp_path):
+    """Two processes of one jax.distributed job on localhost, the chunks cut to 4
+    states (13 chunks: 7 to process 0, 6 to process 1; a chunk's size changes no
+    bit): process 1 leaves its chunks, process 0 waits for them and writes basin.npz,
+    bitwise that of the one-process run. Newton's gait is the reference run's, found
+    in chunks/gait as a resumed run finds it (the processes compile only the batch
+    program; a gait of their own would change the states' hash and be refused)."""
+    cfg, ref, out = str(cli_run / "basin.toml"), _arrays(cli_run / "full"), tmp_path / "two"
+    shutil.copytree(cli_run / "full" / "chunks" / "gait", out / "chunks" / "gait")
+    procs = processes(["basin", cfg, "--out", out, "--set", "basin.chunk=4"], 2, tmp_path, caches)
+    assert finish(procs, timeout=600) == [0, 0], [(tmp_path / f"p{k}.err").read_text()[-2000:] for k in (0, 1)]
+    assert "process 1 of 2 is done; process 0 writes the outputs" in (tmp_path / "p1.out").read_text()
+    assert _chunks(out) == [f"chunk_{i:06d}.npz" for i in range(13)]
+    got = _arrays(out)
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+    assert json.loads((out / "summary.json").read_text())["chunks_run"] == 7  # process 0's own
+
+
+def test_a_process_killed_mid_run_loses_nothing(cli_run, caches, tmp_path):
+    """235 states in 59 chunks of 4, two processes; process 0, which runs the
+    coordinator, is killed once a first chunk is on disk. Process 1 is ended by
+    JAX's runtime, by itself (non-zero exit, no outputs), and the chunks written stay:
+    a rerun, here one process, runs only the missing ones and ends with the arrays
+    of an uninterrupted run, bitwise."""
+    cfg = str(cli_run / "basin.toml")
+    sets = ["--set", "basin.chunk=4", "--set", "basin.survival.samples=100"]
+    assert main(["basin", cfg, "--out", str(tmp_path / "ref"), *sets, "--quiet"]) == 0
+    ref, out = _arrays(tmp_path / "ref"), tmp_path / "killed"
+    shutil.copytree(tmp_path / "ref" / "chunks" / "gait", out / "chunks" / "gait")
+    procs = processes(["basin", cfg, "--out", out, *sets], 2, tmp_path, caches)
+    try:
+        deadline = time.monotonic() + 600
+        while not _chunks(out) and procs[0].poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        procs[0].kill()
+        assert finish(procs[1:], timeout=120)[0] != 0  # ended by itself, well before the timeout
+    finally:
+        finish(procs, timeout=60)
+    kept = _chunks(out)
+    assert 0 < len(kept) < 59 and not (out / "basin.npz").exists(), kept  # mid-run: some done, some not
+    assert main(["basin", cfg, "--out", str(out), *sets, "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["chunks_run"] == 59 - len(kept)
+    got = _arrays(out)
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--distributed", "--part", "0/2"], "--part: not with --distributed"),
+    (["--coordinator", "127.0.0.1:1234", "--num-processes", "2", "--process-id", "2"],
+     "--process-id: must be in [0, 1] for --num-processes 2, got 2"),
+    (["--coordinator", "127.0.0.1:1234", "--num-processes", "2", "--process-id", "-1"], "--process-id: must be in"),
+    (["--coordinator", "127.0.0.1:1234", "--num-processes", "0", "--process-id", "0"], "--num-processes: must be in"),
+    (["--coordinator", "127.0.0.1:1234", "--num-processes", "2"], "missing --process-id"),
+    (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "1"], "--coordinator: expected HOST:PORT"),
+    (["--distributed", "--process-id", "1"], "--process-id: not with --distributed"),
+    (["--distributed", "--max-chunks", "2"], "--max-chunks: not with --distributed"),
+    (["--connect-timeout", "5"], "--connect-timeout: only with --distributed or --coordinator"),
+    (["--distributed", "--connect-timeout", "0"], "--connect-timeout: must be in (0.0"),
+])
+def test_process_flags_that_do_not_fit_exit_2_with_one_line_before_jax(cli_run, tmp_path, capsys, flags, message):
+    assert main(["basin", str(cli_run / "basin.toml"), "--out", str(tmp_path / "o"), *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("flags, code, message", [
+    # a process > 0 whose coordinator never answers (nothing listens at the port)
+    (["--num-processes", "2", "--process-id", "1", "--connect-timeout", "2"], 1, "nothing answered in 2 s"),
+    # process 0 at an address that is not its machine's
+    (["--num-processes", "2", "--process-id", "0", "--coordinator", "192.0.2.1:{port}"], 1,
+     "process 0 cannot listen there"),
+    # --distributed outside any cluster JAX detects
+    (["--distributed", "--connect-timeout", "2"], 2, "--distributed: jax.distributed found no cluster"),
+])
+def test_an_unreachable_coordinator_is_one_line_and_a_bounded_wait(cli_run, tmp_path, flags, code, message):
+    """One line and a non-zero exit after at most --connect-timeout seconds of trying
+    (the subprocess's own timeout, 120 s, would fail a hang); 192.0.2.1 is an address
+    reserved for documentation (RFC 5737), no machine's."""
+    from conftest import free_port
+
+    port = free_port()
+    flags = [f.format(port=port) for f in flags]
+    if "--coordinator" not in flags and "--distributed" not in flags:
+        flags += ["--coordinator", f"127.0.0.1:{port}"]
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("SLURM_", "OMPI_", "PMI_"))}
+    r = subprocess.run([sys.executable, "-m", "jaxwalk.cli", "basin", str(cli_run / "basin.toml"), "--out",
+                        str(tmp_path / "o"), "--quiet", *flags], capture_output=True, text=True, timeout=120,
+                       env={**env, "JAX_PLATFORMS": "cpu"})
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == code and len(lines) == 1 and message in lines[0], r.stderr[-2000:]
 
 
 def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):

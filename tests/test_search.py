@@ -5,6 +5,7 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import finish, processes
 
 import jaxwalk as jw
 from jaxwalk import models
@@ -100,11 +101,18 @@ def _arrays(path) -> dict:
         return {k: f[k] for k in f.files}
 
 
-def test_resume_and_parts_give_the_arrays_of_one_run(tmp_path):
-    grid = "slope = [0.0523598775598, 0.07, 3]\nhip_mass = [8.0, 12.0, 3]"
-    cfg = _config(tmp_path, grid)
-    assert main(["search", cfg, "--out", str(tmp_path / "one")]) == 0
-    one = _arrays(tmp_path / "one" / "search.npz")
+@pytest.fixture(scope="module")
+def one_run(tmp_path_factory):
+    """``(config, output folder)`` of a search over a 3 x 3 grid in one process."""
+    d = tmp_path_factory.mktemp("one")
+    cfg = _config(d, "slope = [0.0523598775598, 0.07, 3]\nhip_mass = [8.0, 12.0, 3]")
+    assert main(["search", cfg, "--out", str(d / "one")]) == 0
+    return cfg, d / "one"
+
+
+def test_resume_and_parts_give_the_arrays_of_one_run(one_run, tmp_path):
+    cfg, one_out = one_run
+    one = _arrays(one_out / "search.npz")
     for _ in range(20):  # one chunk per process call, as after an interruption
         assert main(["search", cfg, "--out", str(tmp_path / "resumed"), "--max-chunks", "1"]) == 0
         if (tmp_path / "resumed" / "search.npz").exists():
@@ -119,11 +127,27 @@ def test_resume_and_parts_give_the_arrays_of_one_run(tmp_path):
         assert one.keys() == two.keys()
         for k in one:
             assert np.array_equal(one[k], two[k]), (other, k)
-    s = json.loads((tmp_path / "one" / "summary.json").read_text())
+    s = json.loads((one_out / "summary.json").read_text())
     assert s["n_points"] == 9 and s["counts"]["converged"] == 9
     assert 0 < s["stable_fraction"] <= 1 and s["best"]["spectral_radius"] < 1
     for f in ("search_map.png", "search_quantities.png"):
-        assert (tmp_path / "one" / f).stat().st_size > 1000
+        assert (one_out / f).stat().st_size > 1000
+
+
+def test_two_processes_give_the_arrays_of_one_run(one_run, tmp_path):
+    """Two processes of one jax.distributed job on localhost: each runs its chunks
+    of a pass, both wait until the pass is on disk, and both derive the same next
+    pass from it (6 passes here, 18 chunks); process 0 writes search.npz, bitwise
+    that of the one-process run."""
+    cfg, one_out = one_run
+    out = tmp_path / "two"
+    assert finish(processes(["search", cfg, "--out", out], 2, tmp_path, tmp_path), timeout=600) == [0, 0], \
+        [(tmp_path / f"p{k}.err").read_text()[-2000:] for k in (0, 1)]
+    assert "process 1 of 2 is done; process 0 writes the outputs" in (tmp_path / "p1.out").read_text()
+    one, two = _arrays(one_out / "search.npz"), _arrays(out / "search.npz")
+    assert one.keys() == two.keys() and all(np.array_equal(one[k], two[k]) for k in one)
+    passes = {f.name[:8] for f in (out / "chunks").glob("pass_*.npz")}
+    assert len(passes) == json.loads((out / "summary.json").read_text())["passes"] > 1
 
 
 def test_three_fields_and_a_sample_run(tmp_path):

@@ -35,22 +35,53 @@ def clear(out: Path, *names):
 @dataclass(frozen=True)
 class Chunked:
     """The job of a study run in resumable chunks (basin, search): the config, its
-    table's spec, ``--part K/P`` as ``(K, P)`` and ``--max-chunks``."""
+    table's spec, ``--part K/P`` as ``(K, P)``, ``--max-chunks`` and how to join
+    several processes (:class:`jaxwalk.distributed.Cluster`, ``None``: alone)."""
 
     cfg: object  # jaxwalk.config.Config
     spec: object  # the study's Spec
     part: tuple[int, int] | None
     max_chunks: int | None
+    cluster: object = None  # jaxwalk.distributed.Cluster
 
 
 def chunked(args, spec_of) -> Chunked:
     """``Chunked`` of ``args``: the arguments checked first, then the config and
     ``spec_of(cfg)`` (its table)."""
     from ..config import load
+    from ..distributed import of_args
 
-    p = part(args)
+    p, cluster = part(args), of_args(args)
     cfg = load(args.config, tuple(args.set))
-    return Chunked(cfg, spec_of(cfg), p, args.max_chunks)
+    return Chunked(cfg, spec_of(cfg), p, args.max_chunks, cluster)
+
+
+def share(job: Chunked) -> tuple[int, int]:
+    """``(K, P)``: this run's share of the chunks, those ``i`` with ``i mod P = K``.
+    Of ``--part``; else of the ``jax.distributed`` job (joined here if the flags ask,
+    before JAX starts its backend; ``(0, 1)`` alone)."""
+    if job.part is not None:
+        return job.part
+    if job.cluster is not None:
+        from ..distributed import join
+
+        return join(job.cluster)
+    import jax
+
+    return jax.process_index(), jax.process_count()
+
+
+def stopped(label: str, job: Chunked, out) -> str:
+    """The line of a run that returned no result: a process of several that is done
+    (process 0 writes), or chunks left to run."""
+    from ..distributed import joined
+
+    if job.part is None and joined():
+        import jax
+
+        return (f"{label}: process {jax.process_index()} of {jax.process_count()} is done; "
+                f"process 0 writes the outputs -> {out}")
+    return f"{label}: stopped with chunks left; run the same command again to resume -> {out}"
 
 
 def part(args) -> tuple[int, int] | None:

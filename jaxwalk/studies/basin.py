@@ -26,11 +26,12 @@ temporary file, then ``os.replace``d) as soon as it is done, so a run killed at
 any moment and restarted resumes; a chunk is a function of its own states
 alone, so the final arrays are bitwise those of an uninterrupted run.
 ``DIR/chunks/manifest.json`` holds a hash of the config and the states: a
-changed config is refused. With several processes (``jax.distributed``), process
-``k`` of ``P`` runs chunks ``i = k mod P`` on its local devices and process 0
-writes the outputs. Without it, ``part=(k, P)`` does the same split between
-independent jobs (cores of one machine, a job array); a chunk some other job has
-written meanwhile is skipped, and the job that finds none missing writes them.
+changed config is refused. With several processes (``jax.distributed``,
+:mod:`jaxwalk.distributed`), process ``k`` of ``P`` runs chunks ``i = k mod P`` on
+its local devices and process 0 writes the outputs once every chunk is on disk.
+Without it, ``part=(k, P)`` does the same split between independent jobs (cores of
+one machine, a job array); a chunk some other job has written meanwhile is
+skipped, and the job that finds none missing writes them.
 """
 
 import math
@@ -303,15 +304,19 @@ def job(args) -> Chunked:
 
 def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
     """Run (or resume) the basin study into ``out/chunks``: the missing chunks ``i``
-    with ``i mod P = k``, ``(k, P) = job.part`` (default: this process of
-    ``jax.distributed``'s). **Returns:** the states' outcomes and the summary once
-    every chunk is done, ``None`` if chunks remain (``max_chunks`` reached, or
-    other parts'); without a gait, its status and why."""
+    with ``i mod P = k``, ``(k, P)`` of :func:`jaxwalk.studies.share` (``--part``, or
+    this process of a ``jax.distributed`` job, which waits for the others' chunks).
+    **Returns:** the states' outcomes and the summary once every chunk is done,
+    ``None`` if chunks remain (``max_chunks`` reached, or other parts') or on a
+    process other than 0; without a gait, its status and why."""
+    from . import STARTED, share
+
+    k, n_parts = share(job)  # first: a process of several joins before JAX starts its backend
     import jax
 
     from ..batch import OUTCOMES, Result, check_batch, run_chunks
+    from ..distributed import joined, wait
     from ..progress import Progress, note
-    from . import STARTED
 
     cfg, sp = job.cfg, job.spec
     devices = tuple(devices if devices is not None else jax.local_devices())
@@ -339,7 +344,6 @@ def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
     zs, group, group_names = states(sp, z_star)
     n_chunks = -(-len(zs) // sp.chunk)
     store = Store(out / "chunks", digest(cfg, zs, z_star), "basin", {"n_chunks": n_chunks, "config": config_hash})
-    k, n_parts = job.part or (jax.process_index(), jax.process_count())
     todo = [i for i in _missing(store, n_chunks) if i % n_parts == k]
     n_mine, n_left = len(range(k, n_chunks, n_parts)), len(todo)
     if job.max_chunks is not None:
@@ -367,11 +371,9 @@ def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
     else:
         note(f"basin: all {n_mine} chunks of {label} are done; loading them", stream)
     run_s = time.time() - t_run
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        multihost_utils.sync_global_devices("jaxwalk-basin")
-        if jax.process_index() != 0:
+    if job.part is None and joined():  # processes of one job meet when every chunk is on disk
+        wait(lambda: _missing(store, n_chunks), label, stream)
+        if k != 0:
             return None
     if _missing(store, n_chunks):
         return None
@@ -389,11 +391,11 @@ def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
 
 def report(job: Chunked, b: Basin | None, out) -> str:
     """``basin.npz``, the slice maps, the survival curve, ``summary.json``."""
-    from . import finished
+    from . import finished, stopped
 
     cfg = job.cfg
     if b is None:
-        return f"basin: stopped with chunks left; run the same command again to resume -> {out}"
+        return stopped("basin", job, out)
     s = b.summary
     if b.arrays is None:
         write_json(out / "summary.json", finished(s))

@@ -19,7 +19,8 @@ and every gait quantity of :func:`jaxwalk.analysis.quantities`.
 Chunks of ``chunk`` lanes are written as they finish (``DIR/chunks``), so a run
 resumes where it stopped, and ``--part K/P`` runs the chunks ``i mod P = K`` of
 each pass (a pass needs all chunks of the one before: rerun once the parts are
-done). Outputs: ``search.npz``, ``summary.json`` and the maps of
+done; the processes of a ``jax.distributed`` job, :mod:`jaxwalk.distributed`, wait
+for each other instead). Outputs: ``search.npz``, ``summary.json`` and the maps of
 :func:`plots_of`.
 """
 
@@ -343,20 +344,25 @@ def job(args) -> Chunked:
 
 
 def run(job: Chunked, out, stream=None) -> Search | None:
-    """Run (or resume) the search into ``out/chunks``. **Returns:** the lanes'
-    gaits, families and the summary once every pass is done, or ``None`` if chunks
-    remain (``max_chunks`` reached, or other parts')."""
-    from ..analysis.batched import find_gaits
-    from ..progress import Progress
-    from . import STARTED
+    """Run (or resume) the search into ``out/chunks``, this run's share of each pass
+    (:func:`jaxwalk.studies.share`; the processes of a ``jax.distributed`` job wait
+    for every chunk of a pass before the next). **Returns:** the lanes' gaits,
+    families and the summary once every pass is done, or ``None`` if chunks remain
+    (``max_chunks`` reached, or other parts') or on a process other than 0."""
+    from . import STARTED, share
 
-    cfg, sp, part, max_chunks = job.cfg, job.spec, job.part, job.max_chunks
+    k_part, n_parts = share(job)  # first: a process of several joins before JAX starts its backend
+    from ..analysis.batched import find_gaits
+    from ..distributed import joined, wait
+    from ..progress import Progress
+
+    cfg, sp, max_chunks = job.cfg, job.spec, job.max_chunks
+    together = job.part is None and joined()  # processes of one job: each pass waits for all its chunks
     t_start = STARTED
     out = Path(out)
     pts = points(sp)
     nbrs = neighbours(sp, pts)
     store = Store(out / "chunks", digest(cfg, sp, pts), "search")
-    k_part, n_parts = part or (0, 1)
     model, solver = cfg.model, cfg.solver
     G = len(sp.guesses)
     task_pt = np.repeat(np.arange(len(pts)), G)
@@ -393,6 +399,8 @@ def run(job: Chunked, out, stream=None) -> Search | None:
             budget = None if budget is None else budget - 1
         if bar is not None:
             bar.close()
+        if together:
+            wait(lambda: [i for i in range(n_chunks) if not store.has(_chunk_key(pass_, i))], label, stream)
         parts = [store.load(_chunk_key(pass_, i)) for i in range(n_chunks)]
         if any(p is None for p in parts):
             return None
@@ -407,6 +415,8 @@ def run(job: Chunked, out, stream=None) -> Search | None:
             break
     else:
         end = f"max_passes ({sp.max_passes}) reached, {len(task_pt)} lanes of the next pass not run"
+    if together and k_part != 0:
+        return None  # process 0 writes the outputs
     lanes = _concat(done)
     timing = {"wall_time_s": time.time() - t_start, "passes": len(done), "continuation_end": end,
               "first_chunk_s": first_s,
@@ -417,10 +427,10 @@ def run(job: Chunked, out, stream=None) -> Search | None:
 
 def report(job: Chunked, r: Search | None, out) -> str:
     """``search.npz``, the maps, ``summary.json``."""
-    from . import finished
+    from . import finished, stopped
 
     if r is None:
-        return f"search: stopped with chunks left; run the same command again to resume -> {out}"
+        return stopped("search", job, out)
     cfg, s, pts = job.cfg, r.summary, points(job.spec)
     atomic(out / "search.npz", lambda f: np.savez(f, **r.arrays))
     s = {**s, "files": ["search.npz", "summary.json"] + plots_of(cfg, job.spec, pts, r.arrays, out)}
