@@ -1,6 +1,8 @@
 """A new user's bad inputs, run through the real command line, one process each:
 exit code, what stderr says (its lines), seconds. Writes ``bad_inputs.md`` beside
-this file (the committed table of inputs and outcomes).
+this file (the committed table of inputs and outcomes). Each runs in a scratch
+folder holding the repository's ``configs`` (a link), with relative paths, so that
+what the table quotes holds no path of the machine it was made on.
 
     python experiments/first_hour/bad_inputs.py [--quick]
 
@@ -18,10 +20,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).parent
-C = str(ROOT / "configs" / "compass.toml")
-BASIN = str(ROOT / "configs" / "basin_compass.toml")
-SEARCH = str(ROOT / "configs" / "search_compass.toml")
-OPT = str(ROOT / "configs" / "optimize_stable.toml")
+C = "configs/compass.toml"  # relative to the scratch folder, which links the repository's configs
+BASIN = "configs/basin_compass.toml"
+SEARCH = "configs/search_compass.toml"
+OPT = "configs/optimize_stable.toml"
 GOOD = (ROOT / "configs" / "compass.toml").read_text()
 
 
@@ -90,7 +92,7 @@ ARGS = [
     ("no command", []),
     ("missing config", ["simulate"]),
     ("config not found", ["simulate", "nope.toml"]),
-    ("config is a folder", ["simulate", str(ROOT / "configs")]),
+    ("config is a folder", ["simulate", "configs"]),
     ("--out an existing file", ["simulate", C, "--out", "FILE"]),
     ("--out below a file", ["simulate", C, "--out", "FILE/x"]),
     ("--out /dev/null/x", ["simulate", C, "--out", "/dev/null/x"]),
@@ -140,9 +142,9 @@ SLOW = [
 
 
 def run(argv, d: Path) -> dict:
-    argv = [a.replace("FILE", str(d / "file")) for a in argv]
+    argv = [a.replace("FILE", "file") for a in argv]
     if "--out" not in argv and argv and argv[0] != "params" and len(argv) > 1:
-        argv += ["--out", str(d / "out")]
+        argv += ["--out", "out"]
     t = time.time()
     r = subprocess.run([sys.executable, "-m", "jaxwalk.cli", *argv], capture_output=True, text=True, cwd=d,
                        timeout=900, env={**os.environ, "JAXWALK_CACHE": str(d / "cache")})
@@ -161,13 +163,13 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         (d / "file").write_text("")
+        (d / "configs").symlink_to(ROOT / "configs")
         for label, text, _ in FILES:
             (d / "case.toml").write_bytes(text.encode("utf-8", "surrogateescape") if "\xff" not in text else
                                           b"\x00\x01\x02\xff")
-            rows.append((label, "simulate case.toml", run(["simulate", str(d / "case.toml")], d)))
+            rows.append((label, "simulate case.toml", run(["simulate", "case.toml"], d)))
         for label, argv in ARGS + ([] if a.quick else SLOW):
-            shown = " ".join(x.replace(str(ROOT) + "/", "") for x in argv)
-            rows.append((label, shown, run(argv, d)))
+            rows.append((label, " ".join(argv), run(argv, d)))
             shutil.rmtree(d / "out", ignore_errors=True)
     lines = ["# Bad inputs: what the command line answers", "",
              f"{len(rows)} cases, one process each (`python experiments/first_hour/bad_inputs.py`); "
