@@ -194,7 +194,7 @@ def elemental_emitter() -> bool:
     (``ELEMENTAL`` added to ``XLA_FLAGS``; read when XLA's CPU backend starts). The
     same programs, emitted differently; answers move by rounding only. It does
     less work but on fewer threads: on one core a program compiles 1.6-2.5x faster
-    in about half the memory, on two about as fast (README, Performance). Only
+    in about half the memory, on two about as fast (docs/performance.md). Only
     ``optimize`` (:func:`console`: peak RSS 3.91 -> 3.13 GB, 325 -> 345 s to its
     first iteration) and the tests (one worker per core) ask for it. A setting of
     the user's own is kept, and only on jaxlib 0.10.2, where it was measured: XLA

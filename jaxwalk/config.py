@@ -50,6 +50,7 @@ SECTIONS = {
     },
 }
 MAX_RATE = 100.0  # |angular rate| bound of [initial] and [start], rad/s
+START = ("domain", "state")  # the keys of [start]
 # Tables a command validates itself (jaxwalk.problem, jaxwalk.studies.basin, jaxwalk.studies.search): kept as given.
 COMMAND_TABLES = ("optimize", "basin", "search")
 TOP = {"model", "description", "options", "params", "initial", "start", *SECTIONS, *COMMAND_TABLES}
@@ -218,7 +219,7 @@ def _coordinate(where: str, v, angle: bool) -> float:
 def _start(schema: dict, raw: dict):
     if "start" not in raw:
         return None
-    t = keys_of("start", raw["start"], ("domain", "state"))
+    t = keys_of("start", raw["start"], START)
     domains = dict(schema["domains"])
     choice("start.domain", t.get("domain"), tuple(domains))
     coords = domains[t["domain"]]

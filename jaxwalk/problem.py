@@ -9,6 +9,11 @@ from dataclasses import dataclass
 from .config import ConfigError, choice, keys_of, number
 
 KINDS = ("value", "target", "below", "above")
+# the keys of each table this module checks (docs/configs.md documents them all)
+TABLES = {"optimize": ("tune", "objective", "require", "optimizer", "learning_rate", "schedule", "iterations",
+                       "max_halvings", "accept_tol", "samples", "spectral_derivative", "until", "basin_scale",
+                       "basin_margins"),
+          "optimize.objective": ("quantity", "weight", "kind", "target")}
 SCHEDULES = ("constant", "cosine", "exponential")
 # optax's first-order optimisers, each called as optax.<name>(learning_rate=schedule)
 # (a test checks they are; second-order ones such as lbfgs need the loss in update).
@@ -61,9 +66,7 @@ def problem(cfg) -> Problem:
     raw = cfg.raw.get("optimize")
     if not isinstance(raw, dict):
         raise ConfigError("optimize: the config has no [optimize] table")
-    keys_of("optimize", raw, ("tune", "objective", "require", "optimizer", "learning_rate", "schedule",
-                              "iterations", "max_halvings", "accept_tol", "samples", "spectral_derivative", "until", "basin_scale",
-                              "basin_margins"))
+    keys_of("optimize", raw, TABLES["optimize"])
     sp = cfg.schema["params"]
     known = {**quantity_docs(cfg), **{k: "the parameter itself" for k in raw.get("tune", {}) or {}}}
     tune = raw.get("tune")
@@ -92,7 +95,7 @@ def problem(cfg) -> Problem:
         w = f"optimize.objective[{i}]"
         if not isinstance(t, dict) or t.get("quantity") not in known:
             raise ConfigError(f"{w}.quantity: one of {', '.join(known)}, got {t.get('quantity') if isinstance(t, dict) else t!r}")
-        keys_of(w, t, ("quantity", "weight", "kind", "target"))
+        keys_of(w, t, TABLES["optimize.objective"])
         kind = choice(f"{w}.kind", t.get("kind", "value"), KINDS)
         if kind != "value" and "target" not in t:
             raise ConfigError(f"{w}.target: needed for kind {kind!r}")

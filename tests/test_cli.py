@@ -1,4 +1,4 @@
-"""`jaxwalk simulate` end to end: summary.json as documented in README."""
+"""`jaxwalk simulate` end to end: summary.json as documented in docs/guide.md."""
 
 import json
 import os

@@ -228,10 +228,10 @@ def test_angle_strip_and_bifurcation_figures_have_units_and_legends(tmp_path, fi
     assert [ln.get_markerfacecolor() == "none" for ln in markers] == [False, True]
 
 
-# 7. README ---------------------------------------------------------------------------------------
+# 7. the guide ------------------------------------------------------------------------------------
 
-def test_readme_shows_set_as_a_repeated_flag_and_params_prints_ranges(capsys):
-    text = (ROOT / "README.md").read_text()
+def test_the_guide_shows_set_as_a_repeated_flag_and_params_prints_ranges(capsys):
+    text = (ROOT / "docs" / "guide.md").read_text()
     assert "[--set KEY=VALUE ...]" not in text and "--set KEY=VALUE]" in text
     assert main(["params", "compass"]) == 0
     line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("hip_mass"))

@@ -51,6 +51,10 @@ from . import Chunked, chunked
 # checks a [basin] table without it.
 
 DISTRIBUTIONS = ("ball", "sphere", "cube")
+# the keys of each table this module checks (docs/configs.md documents them all)
+TABLES = {"basin": ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"),
+          "basin.slices": ("coords", "resolution", "half_widths"),
+          "basin.survival": ("radii", "samples", "distribution", "scale", "seed")}
 ARRAYS = ("outcome", "survived", "failed_step", "z")  # fields of a chunk file
 
 
@@ -92,8 +96,8 @@ def _pair(where, v, kind, **rng):
 
 
 def _slice(where, t, names) -> Slice:
-    keys_of(where, t, ("coords", "resolution", "half_widths"))
-    for k in ("coords", "resolution", "half_widths"):
+    keys_of(where, t, TABLES["basin.slices"])
+    for k in TABLES["basin.slices"]:
         if k not in t:
             raise ConfigError(f"{where}.{k}: missing")
     c = t["coords"]
@@ -107,7 +111,7 @@ def _slice(where, t, names) -> Slice:
 
 
 def _survival(t, names) -> Survival:
-    keys_of("basin.survival", t, ("radii", "samples", "distribution", "scale", "seed"))
+    keys_of("basin.survival", t, TABLES["basin.survival"])
     radii = t.get("radii")
     if not isinstance(radii, list) or not radii:
         raise ConfigError(f"basin.survival.radii: expected a non-empty list of positive numbers, got {radii!r}")
@@ -128,7 +132,7 @@ def spec(cfg: Config) -> Spec:
     if "basin" not in cfg.raw:
         raise ConfigError("basin: the config has no [basin] table")
     t = cfg.raw["basin"]
-    keys_of("basin", t, ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"))
+    keys_of("basin", t, TABLES["basin"])
     names = cfg.schema["section"]
     steps = number("basin.steps", t.get("steps", 50), "int", lo=1, hi=100_000, open_lo=False)
     tol = float(number("basin.tol", t.get("tol", 1e-6), lo=0.0, hi=1.0))

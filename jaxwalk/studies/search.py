@@ -39,6 +39,12 @@ from . import Chunked, chunked
 
 OUTCOMES, OUTCOME = NEWTON.names, NEWTON.code
 SAMPLERS = ("random", "sobol")  # [search.sample] method: uniform pseudo-random, or scrambled Sobol'
+# the keys of each table this module checks (docs/configs.md documents them all)
+TABLES = {"search": ("grid", "sample", "guesses", "tol", "max_iter", "batch", "chunk", "distinct_tol", "family_tol",
+                     "continuation", "max_passes"),
+          "search.sample": ("n", "seed", "box", "method"),
+          "search.guesses": ("initial", "configs", "perturb"),
+          "search.guesses.perturb": ("n", "scale", "seed")}
 
 
 # JAX (jaxwalk.analysis) is imported where the work starts: spec() checks a
@@ -87,7 +93,7 @@ def _fields(where, table, known, form) -> tuple:
 
 
 def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[str, ...]]:
-    keys_of("search.guesses", t, ("initial", "configs", "perturb"))
+    keys_of("search.guesses", t, TABLES["search.guesses"])
     names = cfg.schema["section"]
     use_initial = t.get("initial", True)
     if not isinstance(use_initial, bool):
@@ -108,7 +114,7 @@ def _guesses(cfg: Config, t: dict, base_dir: Path) -> tuple[np.ndarray, tuple[st
     if not base:
         raise ConfigError("search.guesses: no guess (set initial = true or give configs)")
     pert = t.get("perturb", {})
-    keys_of("search.guesses.perturb", pert, ("n", "scale", "seed"))
+    keys_of("search.guesses.perturb", pert, TABLES["search.guesses.perturb"])
     n = number("search.guesses.perturb.n", pert.get("n", 0), "int", lo=0, hi=1000, open_lo=False)
     scale = float(number("search.guesses.perturb.scale", pert.get("scale", 0.05), lo=0.0))
     seed = number("search.guesses.perturb.seed", pert.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
@@ -127,8 +133,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
     if "search" not in cfg.raw:
         raise ConfigError("search: the config has no [search] table")
     t = cfg.raw["search"]
-    keys_of("search", t, ("grid", "sample", "guesses", "tol", "max_iter", "batch", "chunk", "distinct_tol",
-                        "family_tol", "continuation", "max_passes"))
+    keys_of("search", t, TABLES["search"])
     known = cfg.schema["params"]
     if ("grid" in t) == ("sample" in t):
         raise ConfigError("search: give exactly one of [search.grid] and [search.sample]")
@@ -140,7 +145,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
             raise ConfigError("search.grid: more than 1,000,000 points")
     else:
         s = t["sample"]
-        keys_of("search.sample", s, ("n", "seed", "box", "method"))
+        keys_of("search.sample", s, TABLES["search.sample"])
         n = number("search.sample.n", s.get("n", 100), "int", lo=1, hi=1_000_000, open_lo=False)
         seed = number("search.sample.seed", s.get("seed", 0), "int", lo=0, hi=2**63 - 1, open_lo=False)
         method = choice("search.sample.method", s.get("method", "random"), SAMPLERS)
