@@ -29,10 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import models
-
-
-class ConfigError(ValueError):
-    """A bad config: the message is one line that names the field."""
+from .errors import ConfigError
 
 
 # Integration methods (the keys of jaxwalk.simulate.METHODS; a test keeps them equal).
@@ -54,6 +51,7 @@ SECTIONS = {
     },
 }
 MAX_RATE = 100.0  # |angular rate| bound of [initial] and [start], rad/s
+START = ("domain", "state")  # the keys of [start]
 # Tables a command validates itself (jaxwalk.problem, jaxwalk.studies.basin, jaxwalk.studies.search): kept as given.
 COMMAND_TABLES = ("optimize", "basin", "search")
 TOP = {"model", "description", "options", "laws", "params", "initial", "start", *SECTIONS, *COMMAND_TABLES}
@@ -260,7 +258,7 @@ def _coordinate(where: str, v, angle: bool) -> float:
 def _start(schema: dict, raw: dict, options: dict):
     if "start" not in raw:
         return None
-    t = keys_of("start", raw["start"], ("domain", "state"))
+    t = keys_of("start", raw["start"], START)
     from .models import options_key
 
     domains = dict(schema.get("tables", {}).get(options_key(options, schema["options"]), schema["domains"]))
