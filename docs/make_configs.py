@@ -48,7 +48,7 @@ def tables(schema: dict) -> str:
         for contacts, laws in m.get("laws", {}).items():
             out += [f"`[laws]` under `contacts = \"{contacts}\"` (per mode: a list of law names; default, then "
                     "the laws it can take):", "", "| mode | default | allowed |", "|---|---|---|"]
-            out += [f"| `{mode}` | {', '.join(f'`{n}`' for n in v['default'])} | "
+            out += [f"| mode `{mode}` | {', '.join(f'`{n}`' for n in v['default'])} | "
                     f"{', '.join(f'`{n}`' for n in v['allowed'])} |" for mode, v in laws.items()]
             out += [""]
     return "\n".join(out)

@@ -206,7 +206,8 @@ def _failed(t, y, args, **kwargs):
     boolean condition for all of them (which one, the caller finds at the end).
     Apart from the guard, whose arming starts it at or below zero: inside the
     minimum that would hide a failure crossing in the first step."""
-    return jnp.min(_armed(t, y, args, derivative=False)[1]) <= 0.0
+    f = _armed(t, y, args, derivative=False)[1]
+    return jnp.min(f) <= 0.0 if f.shape[0] else jnp.asarray(False)
 
 
 def _term(t, x, args):
@@ -260,7 +261,7 @@ def flow(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     t, x = sol.ts[-1], sol.ys[-1]
     g, f = _read(modes, d, t, x, memory, p, derivative=False)  # for statuses
     armed_g, armed_f = _arm(g, f, t, args)
-    which = jnp.argmin(armed_f)  # the failure that crossed
+    which = jnp.argmin(armed_f) if names else 0  # the failure that crossed
     named = jnp.asarray(CODE["solver_failed"])
     for i in reversed(range(len(names))):
         named = jnp.where(which == i, CODE[names[i]], named)

@@ -53,12 +53,14 @@ STEP = Outcomes(
     ("hyperextension", "a knee bent backwards"),
     ("guard_order", "the domain's exit guard was already past on entry"),
     ("time_limit", "the domain ran past its time limit"),
+    ("solver_failed", "the ODE solver, or the root find of a guard crossing, failed"),
+    ("nonfinite", "a NaN or inf appeared"),
+    # unilateral contacts (jaxwalk.hybrid.contacts); last, so that every earlier code
+    # keeps the number committed results hold it by
     ("zeno", "the step made more transitions than its table allows (max_visits) without reaching the section"),
     ("undeclared", "the contacts reached a set the model does not declare (a release or touchdown it has no mode for)"),
     ("inconsistent", "no declared contact set satisfies complementarity after a release or touchdown"),
     ("ambiguous", "two declared contact sets satisfy complementarity after a release or touchdown"),
-    ("solver_failed", "the ODE solver, or the root find of a guard crossing, failed"),
-    ("nonfinite", "a NaN or inf appeared"),
 )
 _FAILURES = tuple((n, STEP.messages[n]) for n in STEP.names[1:])
 
@@ -76,6 +78,7 @@ NEWTON = Outcomes(
     ("singular", "dP/dz - I was singular at an iterate"),
     ("diverged", "an iterate's step ended ok with a non-finite P(z) or dP/dz"),
     *_FAILURES,
+    ("sequence_changed", "Newton's last step crossed a change of the step's mode sequence (dP/dz jumps there)"),
 )
 
 # The names used across the package (codes of STEP).

@@ -140,3 +140,11 @@ def finish(procs: list[subprocess.Popen], timeout: float) -> list[int]:
             if p.poll() is None:
                 p.kill()
                 p.wait()
+
+
+def flow_of(domain, t0, x0, p, solver):
+    """One domain's flow through the core (:func:`jaxwalk.flow` on a table of that domain alone)."""
+    import jaxwalk as jw
+    from jaxwalk.hybrid import DomainModes
+
+    return jw.flow(DomainModes((domain,)), 0, t0, x0, p, solver)

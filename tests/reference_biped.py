@@ -604,8 +604,8 @@ def build(ground_checks: bool = False) -> HybridModel:
     from jaxwalk.models import knees_feet as kf
 
     domains = DOMAINS if not ground_checks else {n: _domain(n, True) for n in DOMAINS}
-    return HybridModel(name="knees_feet_reference", section=Section(kf.SECTION, _embed, _project),
-                       skeleton=kf.skeleton, advance=advance, domains=tuple(domains[n] for n in ORDER))
+    return HybridModel(name="knees_feet_reference", domains=tuple(domains[n] for n in ORDER),
+                       section=Section(kf.SECTION, _embed, _project), skeleton=kf.skeleton, advance=advance)
 
 
 MODEL = build()

@@ -139,13 +139,37 @@ def test_structural_options_select_the_model_build():
     raw = {"model": "knees_feet", "options": {"ground_checks": True}}
     cfg = from_dict(raw)
     assert cfg.model.name == "knees_feet_ground" and cfg.model is from_dict(raw).model  # cached
-    names = {n for d in cfg.model.domains for n, _ in d.failures}
-    assert {"slip", "tip"} <= names
+    assert {"slip", "tip"} <= set(cfg.model.table.failures)
     assert from_dict({"model": "knees_feet"}).model.name == "knees_feet"
     with pytest.raises(ConfigError, match="options.ground_checks: expected true or false"):
         from_dict({"model": "knees_feet", "options": {"ground_checks": 1}})
     with pytest.raises(ConfigError, match="options.ground_checks: unknown key"):
         from_dict({**GOOD, "options": {"ground_checks": True}})
+    uni = from_dict({"model": "knees_feet", "options": {"contacts": "unilateral"}}).model
+    assert uni.name == "knees_feet_unilateral" and "tsk" in uni.domain_names
+    assert "hyperextension" not in uni.table.failures and "contact_pull" not in uni.table.failures
+    with pytest.raises(ConfigError, match="options.contacts: must be one of paper, unilateral, got 'springs'"):
+        from_dict({"model": "knees_feet", "options": {"contacts": "springs"}})
+
+
+def test_a_laws_table_names_modes_of_the_contacts_chosen_and_laws_they_can_take():
+    """``[laws]``: each key a mode of the table ``[options] contacts`` selects, each value
+    a non-empty list of laws that mode can take; refused in one line otherwise,
+    before JAX; the model built takes them (a saturated ankle is a correction more)."""
+    base = {"model": "knees_feet", "options": {"contacts": "unilateral"}}
+    cfg = from_dict({**base, "laws": {"kl": ["spring_damper", "symmetries", "scuffing", "saturated_ankle"]}})
+    assert cfg.laws == (("kl", ("spring_damper", "symmetries", "scuffing", "saturated_ankle")),)
+    assert len(cfg.model.table.corrections) == 2  # lambda-zeroing and the saturated ankle
+    for laws, message in [({"tsk": ["spring_damper"]}, "laws.tsk: unknown key"),  # a unilateral mode, paper contacts
+                          ({"kl": []}, "laws.kl: expected a non-empty list"),
+                          ({"kl": ["lambda_zeroing"]}, "laws.kl: 'lambda_zeroing' is not a law mode kl can take"),
+                          ({"kl": ["spring_damper", "spring_damper"]}, "laws.kl: a law named twice")]:
+        with pytest.raises(ConfigError, match=message):
+            from_dict({"model": "knees_feet", "laws": laws})
+    with pytest.raises(ConfigError, match="laws.xx: unknown key"):
+        from_dict({**base, "laws": {"xx": ["spring_damper"]}})
+    with pytest.raises(ConfigError, match="laws: model"):
+        from_dict({**GOOD, "laws": {"ss": ["spring_damper"]}})
 
 
 def test_the_checked_method_names_are_the_integrators():

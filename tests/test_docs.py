@@ -71,7 +71,7 @@ def test_the_link_check_finds_a_missing_file_a_missing_anchor_and_a_way_out():
 
 # tables keyed by a model's own names (parameters, quantities, coordinates), each
 # documented by one row `<name>`
-OPEN = {"optimize.tune", "optimize.require", "optimize.basin_scale", "basin.survival.scale", "search.grid",
+OPEN = {"laws", "optimize.tune", "optimize.require", "optimize.basin_scale", "basin.survival.scale", "search.grid",
         "search.sample.box"}
 
 

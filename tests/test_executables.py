@@ -96,11 +96,11 @@ def _scaled(c, x):
 
 
 def test_a_closure_is_keyed_by_what_it_holds():
-    # the biped's points are closures of one function over a domain's name
-    from jaxwalk.models.knees_feet import _point
+    # the biped's stick figures are closures of one function over its modes' names
+    from jaxwalk.models.knees_feet import MODES_U, ORDER, _skeleton
 
-    assert executables.key("f", (_point("hl", "hip", 0),)) != executables.key("f", (_point("ts", "hip", 0),))
-    assert executables.key("f", (_point("hl", "hip", 0),)) == executables.key("f", (_point("hl", "hip", 0),))
+    assert executables.key("f", (_skeleton(ORDER),)) != executables.key("f", (_skeleton(MODES_U),))
+    assert executables.key("f", (_skeleton(ORDER),)) == executables.key("f", (_skeleton(ORDER),))
     two, three = functools.partial(np.multiply, 2.0), functools.partial(np.multiply, 3.0)
     assert executables.key("f", (two,)) != executables.key("f", (three,)) and executables.key("f", (two,))
     # an array held by a partial or a closure is a constant of the program: its values count

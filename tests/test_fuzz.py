@@ -48,6 +48,7 @@ def _read(name: str) -> dict:
 
 BASE = {"simulate": _read("compass.toml"), "basin": _read("basin_compass.toml"), "search": _read("search_compass.toml"),
         "optimize": _read("optimize_stable.toml")}
+BIPED = _read("paper_original.toml")  # the biped's structural options and [laws]
 EXTRA_ARGS = {"continue": ["--param", "slope", "--from", "0.05", "--to", "0.06"]}
 # (gamma and th_st are fields of both models: the compass and the paper's biped)
 SETS = [("params.gamma", "--set"), ("=1", "--set"), ("params..gamma=1", "--set"), ("params.gamma.x=1", "--set"),
@@ -166,6 +167,19 @@ def optimize_table(draw):
     return ("optimize", key), v, f"optimize.{key}"
 
 
+@st.composite
+def biped_table(draw):
+    """The biped's ``[options]`` and ``[laws]``: an unknown contacts model, a law for a
+    mode the contacts chosen do not have, a mode without laws, a law a mode cannot take."""
+    where, v = draw(st.sampled_from([
+        (("options", "contacts"), "springs"), (("options", "contacts"), 3), (("options", "contacts"), True),
+        (("laws", "kl"), []), (("laws", "kl"), ["lambda_zeroing"]), (("laws", "kl"), "spring_damper"),
+        (("laws", "kl"), ["spring_damper", "rocket"]), (("laws", "kl"), ["spring_damper", "spring_damper"]),
+        (("laws", "xx"), ["spring_damper"]), (("laws", "tsk"), ["spring_damper"]),  # unilateral modes, paper contacts
+        (("laws", "hs"), [1.0])]))
+    return where, v, ".".join(where)
+
+
 def _mutations(command):
     if command == "optimize":  # the biped's [optimize] table
         return optimize_table()
@@ -182,6 +196,9 @@ def cases(draw):
     how = draw(st.sampled_from(["config", "config", "config", "toml", "set", "out", "argument"]))
     args = list(EXTRA_ARGS.get(command, []))
     if how == "config":
+        if command in ("simulate", "fixedpoint") and draw(st.booleans()):
+            where, value, name = draw(biped_table())
+            return command, "biped option or law", _toml(_set(BIPED, where, value)), args, name
         where, value, name = draw(_mutations(command))
         return command, "config field", _toml(_set(base, where, value)), args, name
     if how == "toml":

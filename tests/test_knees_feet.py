@@ -1,4 +1,6 @@
-"""Physics checks of the knees-and-feet biped (jaxwalk.models.knees_feet).
+"""Physics checks of the knees-and-feet biped (jaxwalk.models.knees_feet), on the
+per-domain specification the mode table is held to (tests/reference_biped.py;
+tests/test_modes.py holds the two equal) and on the step the table runs.
 
 Compile time dominates: one step map (~70 s on 2 CPU cores), one kl flow
 (~10 s) and one event-free integrator per domain (~3 s each) are compiled once
@@ -22,13 +24,15 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk.control import ControlledSymmetries, PartialControlledSymmetries
 from jaxwalk.hybrid.domain import split
 from jaxwalk.mechanics import Lagrangian
 from jaxwalk.models import knees_feet as kf
 from jaxwalk.params import replace
-from jaxwalk.simulate import flow_mode, step_jit
+from jaxwalk.simulate import flow, step_jit
 from jaxwalk.status import OK, name
+import reference_biped as rb
+from conftest import flow_of
+from reference_biped import ControlledSymmetries, PartialControlledSymmetries
 
 P = kf.Params()
 SOLVER = jw.Solver()  # rtol 1e-10, atol 1e-12: entry states only
@@ -42,7 +46,7 @@ INDEX = {n: i for i, n in enumerate(kf.ORDER)}  # hl 0, hs 1, ts 2, tl 3, kl 4
 
 @eqx.filter_jit
 def _kl_flow(x0, p):
-    return jw.flow(kf.MODEL.domains[INDEX["kl"]], 0.0, x0, p, SOLVER)
+    return flow_of(rb.DOMAINS["kl"], 0.0, x0, p, SOLVER)
 
 
 def _step(z, p):  # the step program `walk` compiles (tests/test_paper_gait.py runs on the same worker)
@@ -80,12 +84,22 @@ def first_step(paper_flow):
     assert int(paper_flow.status) == OK
     z1, info = _step(kf.MODEL.section.project(paper_flow.x, P), P)
     assert int(info.status) == OK, name(info.status)
-    return z1, info
+    return z1, _Visits(info)
+
+
+class _Visits:
+    """A cycle's step log with each visit's states in its domain's own coordinates."""
+
+    def __init__(self, info):
+        unpad = kf.MODEL.table.unpad
+        self.status, self.t_entry, self.durations = info.status, info.t_entry, info.durations
+        self.x_entry = tuple(unpad(info.x_entry[j], j) for j in range(len(kf.ORDER)))
+        self.x_exit = tuple(unpad(info.x_exit[j], j) for j in range(len(kf.ORDER)))
 
 
 @functools.cache
 def _energies(dom):
-    L = kf.LAGRANGIANS[dom]
+    L = rb.LAGRANGIANS[dom]
     return jax.jit(jax.vmap(lambda x, p: L.energy(*split(x), p), in_axes=(0, None)))
 
 
@@ -93,10 +107,10 @@ def _energies(dom):
 def _ramp(dom):
     """Per sample: (controlled multiplier, domain multiplier component or nan,
     the law's reference lambda_0 - a (t - t0) - b (s - s0)) along the flow."""
-    lz = kf.CONTROLS[dom].correction
+    lz = rb.CONTROLS[dom].correction
 
     def one(t, x, entry, p):
-        dyn, u, _, lam = kf.solve(dom, t, x, entry, p)
+        dyn, u, _, lam = rb.solve(dom, t, x, entry, p)
         own = lam[lz.component] if lz.constraint is None else jnp.nan
         return lz.multiplier(dyn, u, p), own, lz.reference(t, dyn, entry, p)
 
@@ -109,7 +123,7 @@ def _samples(info, dom, p, n=40, span=None):
     t0, x0 = info.t_entry[i], info.x_entry[i]
     dur = info.durations[i] if span is None else span
     ts = t0 + dur * jnp.linspace(0.0, 1.0, n)
-    domain = kf.DOMAINS[dom]
+    domain = rb.DOMAINS[dom]
     return ts, _dense(domain, t0, x0, ts, p), domain.entry(t0, x0, p)
 
 
@@ -135,7 +149,7 @@ def test_uncontrolled_undamped_flow_conserves_energy(first_step, dom):
 @pytest.mark.parametrize("dom", ["hl", "ts", "tl"])
 def test_constraint_drift(first_step, dom):
     _, info = first_step
-    eta = kf.MECHANICS[dom].constraint
+    eta = rb.MECHANICS[dom].constraint
     ts, xs, _ = _samples(info, dom, P)
     n = xs.shape[1] // 2
     etas = jax.vmap(lambda q: eta(q, P))(xs[:, :n])
@@ -165,47 +179,47 @@ def test_knee_lock_impact(first_step):
     x = info.x_exit[INDEX["kl"]]
     q, qd = split(x)
     assert abs(float(q[2] - q[1])) < 1e-10  # on the guard
-    y = kf.RESETS["kl"](x, P)  # hl coordinates
+    y = rb.RESETS["kl"](x, P)  # hl coordinates
     qh, qdh = split(y)
     assert float(qh[0]) == pytest.approx(-np.pi / 2, abs=1e-15) and float(qdh[0]) == 0.0
     np.testing.assert_allclose(qh[1:], q[jnp.array([0, 1, 3])], atol=1e-15)
     qd_plus = jnp.stack([qdh[1], qdh[2], qdh[2], qdh[3]])  # back in kl coordinates
     E = jnp.array([[0.0, -1.0, 1.0, 0.0]])
-    L = kf.LAGRANGIANS["kl"]
+    L = rb.LAGRANGIANS["kl"]
     assert float(jnp.abs(E @ qd_plus)[0]) < 1e-12
     assert _impulse_residual(L.mass_matrix(q, P), E, qd_plus - qd) < 1e-12
     ke_minus, ke_plus = _ke(L, q, qd), _ke(L, q, qd_plus)
     assert ke_plus <= ke_minus and ke_minus - ke_plus > 1e-6
     # the hl Lagrangian sees the same kinetic energy (stance foot flat and still)
-    assert _ke(kf.LAGRANGIANS["hl"], qh, qdh) == pytest.approx(ke_plus, rel=1e-12)
+    assert _ke(rb.LAGRANGIANS["hl"], qh, qdh) == pytest.approx(ke_plus, rel=1e-12)
 
 
 def test_heel_strike_impact(first_step):
     _, info = first_step
     x = info.x_exit[INDEX["hs"]]
     q, qd = split(x)
-    assert abs(float(kf.frame("hs", q, P)["ns_heel"][1])) < 1e-10  # on the guard
+    assert abs(float(rb.frame("hs", q, P)["ns_heel"][1])) < 1e-10  # on the guard
     iota = lambda q: jnp.stack([q[0], q[1], q[1], q[2], q[3]])
     qe, qde = iota(q), iota(qd)
-    y = kf.RESETS["hs"](x, P)  # ts coordinates, legs swapped
+    y = rb.RESETS["hs"](x, P)  # ts coordinates, legs swapped
     qt, qdt = split(y)
     np.testing.assert_allclose(qt[::-1], qe, atol=1e-15)  # configuration continuous
     qde_plus = qdt[::-1]
-    L = kf.LAGRANGIANS["hs_impact"]
-    heel = lambda q_: kf.frame("hs_impact", q_, P)["ns_heel"]
+    L = rb.LAGRANGIANS["hs_impact"]
+    heel = lambda q_: rb.frame("hs_impact", q_, P)["ns_heel"]
     E = jax.jacfwd(heel)(qe)
     assert float(jnp.max(jnp.abs(E @ qde_plus))) < 1e-12
     assert _impulse_residual(L.mass_matrix(qe, P), E, qde_plus - qde) < 1e-12
     ke_minus, ke_plus = _ke(L, qe, qde), _ke(L, qe, qde_plus)
-    assert ke_minus == pytest.approx(_ke(kf.LAGRANGIANS["hs"], q, qd), rel=1e-12)
+    assert ke_minus == pytest.approx(_ke(rb.LAGRANGIANS["hs"], q, qd), rel=1e-12)
     assert ke_plus <= ke_minus
     # after the swap, rooted at the new stance heel: the same motion and energy
-    assert _ke(kf.LAGRANGIANS["ts"], qt, qdt) == pytest.approx(ke_plus, rel=1e-12)
-    before, after = kf.frame("hs_impact", qe, P), kf.frame("ts", qt, P)
+    assert _ke(rb.LAGRANGIANS["ts"], qt, qdt) == pytest.approx(ke_plus, rel=1e-12)
+    before, after = rb.frame("hs_impact", qe, P), rb.frame("ts", qt, P)
     for old, new in (("ns_heel", "s_heel"), ("s_toe", "ns_toe"), ("hip", "hip"), ("ns_ankle", "s_ankle")):
         np.testing.assert_allclose(after[new], before[old] - before["ns_heel"], atol=1e-14)
     # the held swing toe (old stance toe) is still, as ts's constraint requires
-    A = jax.jacfwd(kf.swing_toe_ts)(qt, P)
+    A = jax.jacfwd(rb.swing_toe_ts)(qt, P)
     assert float(jnp.max(jnp.abs(A @ qdt))) < 1e-12
     assert float(qdt[3] - qdt[2]) >= 0.0  # the back knee unlocks by flexing
 
@@ -215,18 +229,18 @@ def test_toe_strike_impact(first_step):
     x = info.x_exit[INDEX["ts"]]
     q, qd = split(x)
     assert abs(float(q[0] + np.pi / 2)) < 1e-9  # on the guard: stance foot flat
-    y = kf.RESETS["ts"](x, P)  # tl coordinates
+    y = rb.RESETS["ts"](x, P)  # tl coordinates
     ql, qdl = split(y)
     np.testing.assert_allclose(ql, q[1:], atol=1e-15)
     qd_plus = jnp.concatenate([jnp.zeros(1), qdl])  # thd_sf = 0 after the impact
-    kappa = lambda q_: jnp.concatenate([kf.frame("ts", q_, P)["s_toe"][1:2], kf.frame("ts", q_, P)["ns_toe"]])
+    kappa = lambda q_: jnp.concatenate([rb.frame("ts", q_, P)["s_toe"][1:2], rb.frame("ts", q_, P)["ns_toe"]])
     E = jax.jacfwd(kappa)(q)
-    L = kf.LAGRANGIANS["ts"]
+    L = rb.LAGRANGIANS["ts"]
     assert float(jnp.max(jnp.abs(E @ qd_plus))) < 1e-12
     assert _impulse_residual(L.mass_matrix(q, P), E, qd_plus - qd) < 1e-12
     ke_minus, ke_plus = _ke(L, q, qd), _ke(L, q, qd_plus)
     assert ke_plus <= ke_minus and ke_minus - ke_plus > 1e-6
-    assert _ke(kf.LAGRANGIANS["tl"], ql, qdl) == pytest.approx(ke_plus, rel=1e-10)
+    assert _ke(rb.LAGRANGIANS["tl"], ql, qdl) == pytest.approx(ke_plus, rel=1e-10)
 
 
 # ------------------------------------------------------------------ (d) lambda-zeroing
@@ -236,7 +250,7 @@ def test_toe_strike_impact(first_step):
 def test_lambda_zeroing_follows_the_ramp(first_step, dom):
     _, info = first_step
     ts, xs, entry = _samples(info, dom, P)
-    lz = kf.CONTROLS[dom].correction
+    lz = rb.CONTROLS[dom].correction
     a = float(getattr(P, LZ[dom]))
     lam0 = float(entry.memory)
     controlled, own, ref = (np.asarray(v) for v in _ramp(dom)(ts, xs, entry, P))
@@ -250,7 +264,7 @@ def test_lambda_zeroing_follows_the_ramp(first_step, dom):
     # entry with lambda-zeroing off and every other law on
     x0 = xs[0]
     off = replace(P, lambda_zeroing=0.0)
-    dyn, u_off, _, lam_off = kf.solve(dom, ts[0], x0, entry, off)
+    dyn, u_off, _, lam_off = rb.solve(dom, ts[0], x0, entry, off)
     expected = 0.0 if dom == "hs" else float(lz.multiplier(dyn, u_off, P))
     assert lam0 == pytest.approx(expected, abs=1e-12)
     if dom in ("hl", "tl"):  # the multiplier guards: the domain lasts lambda_0 / a
@@ -264,7 +278,7 @@ def test_lambda_zeroing_follows_the_ramp(first_step, dom):
 
 
 def _hip_x(dom, x):
-    return float(kf.frame(dom, split(jnp.asarray(x))[0], P)["hip"][0])
+    return float(rb.frame(dom, split(jnp.asarray(x))[0], P)["hip"][0])
 
 
 @pytest.fixture(scope="module")
@@ -283,7 +297,7 @@ def phase_law(paper_flow, first_step):
     p = replace(P, **rates)
     z1, info_p = _step(kf.MODEL.section.project(paper_flow.x, P), p)
     assert int(info_p.status) == OK, name(info_p.status)
-    return p, info_p
+    return p, _Visits(info_p)
 
 
 @pytest.mark.parametrize("dom", ["hl", "hs", "ts", "tl"])
@@ -312,7 +326,7 @@ def test_time_independent_lambda_law_does_not_depend_on_the_entry_time(phase_law
     i, modes = INDEX[dom], kf.MODEL.modes
     _, xs, _ = _samples(info, dom, p)
     x0, x = xs[0], xs[15]
-    domain = kf.DOMAINS[dom]
+    domain = rb.DOMAINS[dom]
     own = jax.jit(lambda t0, t, p_: domain.vector_field(t, x, domain.entry(t0, x0, p_), p_))  # one program
 
     def fields(p_):
@@ -338,7 +352,7 @@ def test_time_independent_lambda_law_does_not_depend_on_the_entry_time(phase_law
 
 @eqx.filter_jit
 def _mode_flow(d, t0, x0, p):
-    return flow_mode(kf.MODEL.modes, d, t0, x0, p, SOLVER)
+    return flow(kf.MODEL.modes, d, t0, x0, p, SOLVER)
 
 
 # ------------------------------------------------------------------ (e) controlled symmetries
@@ -354,8 +368,8 @@ def _shaped_field(L, q, qd, gamma):
 def test_controlled_symmetries_in_kl_is_the_shaped_lagrangian_flow(first_step):
     _, info = first_step
     only_cs = replace(P, k=0.0, c=0.0, alpha=0.0)
-    d = kf.DOMAINS["kl"]
-    L = kf.LAGRANGIANS["kl"]
+    d = rb.DOMAINS["kl"]
+    L = rb.LAGRANGIANS["kl"]
     states = jnp.stack(
         [jnp.asarray(kf.PAPER_X_STAR), info.x_entry[INDEX["kl"]], info.x_exit[INDEX["tl"]]]
     )
@@ -367,7 +381,7 @@ def test_controlled_symmetries_in_kl_is_the_shaped_lagrangian_flow(first_step):
         f = d.vector_field(0.0, x, d.entry(0.0, x, only_cs), only_cs)[4:]
         g = _shaped_field(L, q, qd, P.gamma)
         # eq. 12 with every coordinate and input is eq. 11
-        dyn = kf.MECHANICS["kl"].at(q, qd, P)
+        dyn = rb.MECHANICS["kl"].at(q, qd, P)
         full = PartialControlledSymmetries(L, (0, 1, 2, 3), (0, 1, 2, 3))(0.0, dyn, None, P)
         return (
             jnp.max(jnp.abs(f - g)) / jnp.max(jnp.abs(g)),
@@ -387,11 +401,11 @@ def test_controlled_symmetries_in_kl_is_the_shaped_lagrangian_flow(first_step):
 def test_scuffing_prevention_lifts_the_toe():
     x = jnp.asarray(kf.PAPER_X_STAR)
     q, qd = split(x)
-    dyn = kf.MECHANICS["kl"].at(q, qd, P)
-    scuff = kf.CONTROLS["kl"].laws[2]
+    dyn = rb.MECHANICS["kl"].at(q, qd, P)
+    scuff = rb.CONTROLS["kl"].laws[2]
     u = scuff(0.0, dyn, None, P)
     assert float(u[3]) > 0 and float(jnp.max(jnp.abs(u[:3]))) == 0.0
-    J = jax.jacfwd(kf._point("kl", "ns_toe"))(q, P)
+    J = jax.jacfwd(rb._point("kl", "ns_toe"))(q, P)
     assert float((J @ jnp.linalg.solve(dyn.M, dyn.B @ u))[1]) > 0  # toe accelerates up
 
 
@@ -401,10 +415,10 @@ def test_flat_foot_centre_of_pressure_balances_the_foot(first_step):
     _, info = first_step
     ts, xs, entry = _samples(info, "kl", P, n=5)
     for t, x in zip(ts, xs):
-        dyn, u, qdd, lam = kf.solve("kl", t, x, entry, P)
-        r = kf.reactions("kl", dyn, qdd, lam, P)
+        dyn, u, qdd, lam = rb.solve("kl", t, x, entry, P)
+        r = rb.reactions("kl", dyn, qdd, lam, P)
         F = r["stance_force"]
-        xa = kf.frame("kl", dyn.q, P)["s_ankle"][0]
+        xa = rb.frame("kl", dyn.q, P)["s_ankle"][0]
         x_p = xa + (-P.r_a * F[0] + P.r_f * P.m_f * P.g - u[0]) / F[1]
         assert float(r["cop"]) == pytest.approx(float(x_p), abs=1e-10)
 
@@ -426,13 +440,13 @@ def _balance(dom):
 
     def one(t, x, entry, p):
         q, qd = x[:n], x[n:]
-        _, _, qdd, lam = kf.solve(dom, t, x, entry, p)
-        pos = lambda q_: kf.frame(dom, q_, p)["masses"]
+        _, _, qdd, lam = rb.solve(dom, t, x, entry, p)
+        pos = lambda q_: rb.frame(dom, q_, p)["masses"]
         vel = lambda q_, v_: jax.jvp(pos, (q_,), (v_,))[1]
         acc = jax.jvp(vel, (q, qd), (qd, qdd))[1]
         m = jnp.stack([p.M, p.m_t, p.m_c, p.m_f, p.m_t, p.m_c, p.m_f])[:, None]
         f = m * (acc + jnp.stack([0.0, p.g]))
-        pts = kf.frame(dom, q, p)
+        pts = rb.frame(dom, q, p)
         toe = lam if dom in ("ts", "tl") else jnp.zeros(2)
         cross = lambda r, v: r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
         F = f.sum(0) - toe
@@ -496,7 +510,7 @@ def test_the_ground_figure_draws_the_step_with_the_sole_flat_where_the_cop_margi
     samples = []
     for dom in kf.ORDER:
         ts, xs, entry = _samples(info, dom, P, 40)  # the feasibility test's samples: compiled once
-        outs = jax.jit(jax.vmap(lambda t, x, e: kf.DOMAINS[dom].outputs(t, x, e, P), in_axes=(0, 0, None)))(
+        outs = jax.jit(jax.vmap(lambda t, x, e: rb.DOMAINS[dom].outputs(t, x, e, P), in_axes=(0, 0, None)))(
             ts, xs, entry)
         assert np.all(np.asarray(outs["foot_flat"]) == float(dom in ("kl", "hl", "tl"))), dom
         assert np.allclose(outs["sole_length"], float(P.r_h + P.r_t)) and np.allclose(outs["friction_limit"], P.mu)
@@ -516,16 +530,16 @@ def test_a_stance_rest_angle_of_its_own_moves_the_stance_ankle_torque_alone(firs
     for dom in kf.ORDER:
         i = INDEX[dom]
         x = info.x_entry[i]
-        sd = kf.CONTROLS[dom].laws[0]
-        dyn = kf.MECHANICS[dom].at(*split(x), P)
+        sd = rb.CONTROLS[dom].laws[0]
+        dyn = rb.MECHANICS[dom].at(*split(x), P)
         du = np.asarray(sd(0.0, dyn, None, shifted) - sd(0.0, dyn, None, P))
         assert du[0] == pytest.approx(float(P.k) * d, rel=1e-12) and np.all(du[1:] == 0.0), dom
         modes = kf.MODEL.modes
         xp = modes.pad(x, i)
         f0 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, P)[0], P)
         f1 = modes.vector_field(i, 0.0, xp, modes.enter(i, 0.0, xp, shifted)[0], shifted)
-        g0 = kf.DOMAINS[dom].vector_field(0.0, x, kf.DOMAINS[dom].entry(0.0, x, P), P)
-        g1 = kf.DOMAINS[dom].vector_field(0.0, x, kf.DOMAINS[dom].entry(0.0, x, shifted), shifted)
+        g0 = rb.DOMAINS[dom].vector_field(0.0, x, rb.DOMAINS[dom].entry(0.0, x, P), P)
+        g1 = rb.DOMAINS[dom].vector_field(0.0, x, rb.DOMAINS[dom].entry(0.0, x, shifted), shifted)
         if dom == "hs":  # lambda-zeroing sets hs's stance-ankle torque (the virtual heel's) whatever the spring's
             assert float(jnp.max(jnp.abs(f1 - f0))) < 1e-9
         else:
@@ -562,14 +576,14 @@ def test_ground_checks_flag_the_paper_gait(first_step):
     default model (the paper's) only reports it."""
     _, info = first_step
     x = jnp.asarray(kf.PAPER_X_STAR)
-    checked = dict(kf.build(ground_checks=True).domains[INDEX["kl"]].failures)
-    default = dict(kf.MODEL.domains[INDEX["kl"]].failures)
+    checked = dict(rb.build(ground_checks=True).domains[INDEX["kl"]].failures)
+    default = dict(rb.MODEL.domains[INDEX["kl"]].failures)
     assert "tip" not in default and "slip" not in default
-    entry = kf.DOMAINS["kl"].entry(0.0, x, P)
+    entry = rb.DOMAINS["kl"].entry(0.0, x, P)
     assert float(checked["tip"](0.0, x, entry, P)) < 0  # CoP behind the heel
     assert float(checked["slip"](0.0, x, entry, P)) > 0  # |f_x| / f_y ~ 0.16 < mu
     assert float(checked["contact_pull"](0.0, x, entry, P)) > 0
-    out = kf.DOMAINS["kl"].outputs(0.0, x, entry, P)
+    out = rb.DOMAINS["kl"].outputs(0.0, x, entry, P)
     assert -0.05 < float(out["stance_cop"]) < 0.0  # metres ahead of the heel
     # the reason: the ankle torque exceeds what the normal force can hold at the heel
     assert float(out["u"][0]) > float(P.r_h * out["stance_normal"])
@@ -582,13 +596,13 @@ def test_partial_controlled_symmetries_shapes_the_actuated_block(first_step, dom
     swing ankle gets nothing."""
     _, info = first_step
     q, qd = split(info.x_entry[INDEX[dom]])
-    dyn = kf.MECHANICS[dom].at(q, qd, P)
-    law = kf.CONTROLS[dom].laws[1]
+    dyn = rb.MECHANICS[dom].at(q, qd, P)
+    law = rb.CONTROLS[dom].laws[1]
     assert isinstance(law, PartialControlledSymmetries)
     u = law(0.0, dyn, None, P)
     c = jnp.array(coords)
     shift = jnp.zeros_like(q).at[c].set(P.gamma)
-    G = Lagrangian(kf.LAGRANGIANS[dom].kinetic, kf.LAGRANGIANS[dom].potential)
+    G = Lagrangian(rb.LAGRANGIANS[dom].kinetic, rb.LAGRANGIANS[dom].potential)
     dN = G.gravity(q, P) - G.gravity(q + shift, P)
     np.testing.assert_allclose((dyn.B @ u)[c], dN[c], atol=1e-13)
     assert float(jnp.max(jnp.abs(dN[c]))) > 1e-2
@@ -625,7 +639,7 @@ def test_a_domains_vector_field_guard_and_failures_share_one_traced_closed_loop(
     ground reactions) call one jitted closed loop: one sub-program in the traced
     program, traced once, however many call sites there are (inlined, every call
     site traced the mass matrix, the control and the constraint solve again)."""
-    dom = kf.MODEL.domains[INDEX["hl"]]
+    dom = rb.MODEL.domains[INDEX["hl"]]
     x = jnp.asarray([-1.5, 0.1, -0.3, -1.9, 0.5, 0.8, -1.0, -3.0])
 
     def at(x):

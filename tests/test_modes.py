@@ -1,18 +1,19 @@
 """The biped's mode table (one vector field, one set of conditions, one reset,
-indexed by the domain) is the same hybrid system as its five domains: pointwise
-(with the same outputs), and through a whole step of the single-solve core
-against the unrolled one."""
+indexed by the domain: the model's declarations, compiled) is the same hybrid
+system as its five domains written one by one (tests/reference_biped.py, the laws
+as the paper writes them): pointwise (with the same outputs), and through a whole
+step."""
 
 import dataclasses
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import counting_compiles
+from conftest import counting_compiles, flow_of
 
 import jaxwalk as jw
+import reference_biped as rb
 from jaxwalk.models import knees_feet as kf
 
 # states inside each domain (q then qd, the domain's own coordinates), near the
@@ -56,8 +57,9 @@ def test_mode_table_equals_the_domains_pointwise(ground_checks):
     # (and a stance-ankle rest angle of its own)
     modes, p = model.modes, kf.Params(gamma=0.07, b_hl=300.0, b_hs=50.0, b_ts=-200.0, b_tl=90.0, dtheta0_stance=-0.2)
     key = jax.random.PRNGKey(0)
+    reference = rb.build(ground_checks=ground_checks)
     for d, name in enumerate(kf.ORDER):
-        dom = model.domains[d]
+        dom = reference.domains[d]
         own_side = _domain_side(dom)
         for _ in range(3):
             key, k = jax.random.split(key)
@@ -72,13 +74,14 @@ def test_mode_table_equals_the_domains_pointwise(ground_checks):
             assert _close(modes.unpad(vf, d), own_vf), name
             assert np.all(np.asarray(vf)[[i for i in range(10) if i % 5 >= modes.dims[d]]] == 0.0)
             g, f = modes.conditions(d, t, xp, memory, p)
-            assert _close(g, own_guard), name
+            assert _close(g[0], own_guard), name
             for fname, v in zip(modes.failures, f):
                 assert _close(v, own[fname]) if fname in own else float(v) == 1.0, (name, fname)
             assert set(own) <= set(modes.failures)
-            after = modes.reset(d, xp, p)
+            nxt, after, code = modes.transition(d, 0, t, xp, p)
+            assert int(nxt) == (d + 1) % 5 and int(code) == 0
             assert _close(modes.unpad(after, (d + 1) % 5), own_reset), name
-            outputs = modes.own_outputs(d, modes.outputs(d, t, xp, memory, p))
+            outputs = modes.own_outputs(d, modes.outputs(d, t, xp, memory, p), p)
             assert set(outputs) == set(own_outputs), (name, set(outputs) ^ set(own_outputs))
             for k, v in own_outputs.items():
                 assert np.shape(outputs[k]) == np.shape(v) and (np.size(v) == 0 or _close(outputs[k], v)), (name, k)
@@ -98,27 +101,30 @@ def test_calling_the_table_for_another_domain_or_time_does_not_compile_it_again(
             for t in (0.0, 0.25, 1.0, 5.0):
                 memory = modes.enter(d, t, xp, p)[0]
                 jax.block_until_ready((modes.vector_field(d, t + 0.01, xp, memory, p),
-                                       modes.conditions(d, t + 0.01, xp, memory, p), modes.reset(d, xp, p)))
+                                       modes.conditions(d, t + 0.01, xp, memory, p),
+                                       modes.transition(d, 0, t, xp, p)))
     table = {k: n for k, n in compiled.items() if any(w in k for w in ("enter", "closed_loop", "conditions", "reset"))}
     assert table and max(table.values()) == 1, table
 
 
 def test_biped_step_on_the_mode_table_equals_the_unrolled_domains():
-    """A whole step (rtol 1e-8, the basin's) through one solve in a loop over the
-    domains, against five solves: the same solver steps in every domain, and the
-    same answer to 1e-10 (rounding, carried through ~1,400 adaptive steps)."""
+    """A whole step (rtol 1e-8, the basin's) on the table, against the domains one by
+    one (a table of them, each its own program): the same solver steps in every
+    domain, and the same answer to 1e-10 (rounding, carried through ~1,400 adaptive
+    steps)."""
     solver = jw.Solver(rtol=1e-8, atol=1e-10)
     z = jnp.asarray([kf.GUESS[c] for c in kf.SECTION])
     p = kf.Params()
-    unrolled = eqx.tree_at(lambda m: m.modes, kf.MODEL, None)
+    unrolled = rb.MODEL
     z_new, info_new = jax.jit(lambda z: jw.step(kf.MODEL, z, p, solver))(z)
     z_old, info_old = jax.jit(lambda z: jw.step(unrolled, z, p, solver))(z)
     assert int(info_new.status) == int(info_old.status) == 0
     assert np.array_equal(np.asarray(info_new.num_steps), np.asarray(info_old.num_steps))
     assert float(jnp.max(jnp.abs(z_new - z_old))) < 1e-10
     assert float(jnp.max(jnp.abs(info_new.durations - info_old.durations))) < 1e-10
-    for a, b in zip(info_new.x_exit, info_old.x_exit):
-        assert a.shape == b.shape and float(jnp.max(jnp.abs(a - b))) < 1e-9
+    for j in range(5):
+        a, b = kf.MODEL.table.unpad(info_new.x_exit[j], j), rb.MODEL.table.unpad(info_old.x_exit[j], j)
+        assert float(jnp.max(jnp.abs(a - b))) < 1e-9
 
 
 def test_a_failure_crossing_in_the_first_solver_step_is_caught_on_the_table():
@@ -136,8 +142,8 @@ def test_a_failure_crossing_in_the_first_solver_step_is_caught_on_the_table():
                      -1.5403746915478875, 10.10529223975063, 0.7130089969160147, 1.2086905522957754,
                      1.2086905522957754 - 0.5, 0.8421453761002865])
     d = kf.ORDER.index("ts")
-    own = jax.jit(lambda x: jw.flow(kf.MODEL.domains[d], 0.0, x, p, solver))(x)
-    table = jax.jit(lambda x: jw.simulate.flow_mode(kf.MODEL.modes, d, 0.0, kf.MODEL.modes.pad(x, d), p, solver))(x)
+    own = jax.jit(lambda x: flow_of(rb.DOMAINS["ts"], 0.0, x, p, solver))(x)
+    table = jax.jit(lambda x: jw.flow(kf.MODEL.modes, d, 0.0, kf.MODEL.modes.pad(x, d), p, solver))(x)
     hyper = jw.STATUSES.index("hyperextension")
     assert int(own.status) == int(table.status) == hyper
     # its first accepted solver step ends at 5.0 ms; ts lasts ~0.1 s on the gait

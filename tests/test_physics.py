@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import TIGHT, gait
+from conftest import TIGHT, flow_of, gait
 
 import jaxwalk as jw
-from jaxwalk.hybrid import Mechanics, mechanical
+from jaxwalk.hybrid import DomainModes, Mechanics, mechanical
 from jaxwalk.mechanics import Lagrangian
 from jaxwalk.models import compass, kneed
 
@@ -63,7 +63,7 @@ IMPACTS = [
 def test_plastic_impact_zeroes_constrained_velocity_and_loses_energy(label, m, reset, target_L, domain):
     _, p, g = gait(m.__name__.split(".")[-1])
     _, info = jw.simulate.step_jit(m.MODEL, g.z, p, TIGHT)
-    x = info.x_exit[domain]  # the state on this domain's guard
+    x = m.MODEL.table.unpad(info.x_exit[domain], domain)  # the state on this domain's guard
     q, qd_minus, qd_plus = reset.impact(x, p)
     E = jax.jacfwd(reset.kappa)(q, p)
     np.testing.assert_allclose(E @ qd_plus, 0.0, atol=1e-12)
@@ -116,10 +116,10 @@ def test_holonomic_constraint_drift_stays_below_1e9():
     dom = mechanical("rod", ("x", "y"), Mechanics(L, constraint=eta), never, lambda x, p: x, max_duration=5.0)
     th = 1.2
     x0 = jnp.array([l * np.sin(th), -l * np.cos(th), 0.0, 0.0])
-    f = jw.flow(dom, 0.0, x0, None, TIGHT)
+    f = flow_of(dom, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(f.status)] == "time_limit"
     ts = jnp.linspace(0.0, 5.0, 200)
-    xs = jw.simulate.sample_domain(dom, jnp.asarray(0.0), x0, ts, None, TIGHT)
+    xs = jw.simulate.sample_mode(DomainModes((dom,)), jnp.asarray(0), jnp.asarray(0.0), x0, ts, None, TIGHT)
     drift = jax.vmap(lambda x: eta(x[:2], None)[0])(xs)
     vel = jax.vmap(lambda x: x[:2] @ x[2:])(xs)
     assert float(jnp.max(jnp.abs(drift))) < 1e-9

@@ -145,7 +145,8 @@ def test_two_processes_give_the_arrays_of_one_run(one_run, tmp_path):
         [(tmp_path / f"p{k}.err").read_text()[-2000:] for k in (0, 1)]
     assert "process 1 of 2 is done; process 0 writes the outputs" in (tmp_path / "p1.out").read_text()
     one, two = _arrays(one_out / "search.npz"), _arrays(out / "search.npz")
-    assert one.keys() == two.keys() and all(np.array_equal(one[k], two[k]) for k in one)
+    assert one.keys() == two.keys()
+    assert not [k for k in one if not np.array_equal(one[k], two[k])], [(k, np.max(np.abs(one[k].astype(float) - two[k].astype(float))) if one[k].shape == two[k].shape else (one[k].shape, two[k].shape)) for k in one if not np.array_equal(one[k], two[k])]
     passes = {f.name[:8] for f in (out / "chunks").glob("pass_*.npz")}
     assert len(passes) == json.loads((out / "summary.json").read_text())["passes"] > 1
 

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import TIGHT, counting_compiles, gait
+from conftest import TIGHT, counting_compiles, flow_of, gait
 
 import jaxwalk as jw
 from jaxwalk.models import compass
@@ -119,7 +119,7 @@ def test_nan_input_gives_a_named_status_not_nan_output():
 def test_state_past_its_guard_is_guard_order():
     x = compass.MODEL.section.embed(jnp.array([0.32, 1.5, 1.8]), compass.Params())
     x = x.at[1].add(0.1)  # swing leg further forward than the guard allows
-    f = jw.flow(compass.SINGLE_SUPPORT, 0.0, x, compass.Params(), TIGHT)
+    f = flow_of(compass.SINGLE_SUPPORT, 0.0, x, compass.Params(), TIGHT)
     assert jw.STATUSES[int(f.status)] == "guard_order"
     assert float(f.t) == 0.0
 
@@ -166,13 +166,13 @@ def test_a_failure_that_starts_at_zero_and_goes_negative_fires_at_entry(t0):
 
     m, p, g = gait("kneed")
     x0 = kneed.LOCKED_DOMAIN.reset(m.MODEL.section.embed(g.z, p), p)
-    bad = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(-1.0), p, TIGHT)
+    bad = flow_of(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(-1.0), p, TIGHT)
     assert jw.STATUSES[int(bad.status)] == "hyperextension"
     # named at the end of its first accepted solver step (1.5 ms here; num_steps also
     # counts the rejected ones), not after the 0.1 s + the flexing knee's domain lasts
     assert 0.0 < float(bad.t) - t0 < 0.005
     assert bool(jnp.all(jnp.isfinite(bad.x)))
-    good = jw.flow(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(1.0), p, TIGHT)
+    good = flow_of(kneed.UNLOCKED_DOMAIN, t0, x0.at[5].add(1.0), p, TIGHT)
     assert jw.STATUSES[int(good.status)] == "ok" and float(good.t) - t0 > 0.1
 
 
@@ -192,11 +192,11 @@ def test_a_failure_whose_root_find_does_not_converge_is_still_named():
     ident = lambda x, p: x
     x0 = jnp.array([0.0, 1.0])
     failing = Domain("d", ("q",), field, later, ident, failures=(("fall", jump),))
-    f = jw.flow(failing, 0.0, x0, None, TIGHT)
+    f = flow_of(failing, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(f.status)] == "fall"
     assert 0.0 < float(f.t) <= 1.0 and bool(jnp.all(jnp.isfinite(f.x)))
     guarded = Domain("d", ("q",), field, jump, ident, failures=(("fall", later),))
-    g = jw.flow(guarded, 0.0, x0, None, TIGHT)
+    g = flow_of(guarded, 0.0, x0, None, TIGHT)
     assert jw.STATUSES[int(g.status)] == "solver_failed"
 
 
@@ -210,10 +210,11 @@ def test_any_number_of_samples_comes_from_one_program_and_equals_saving_at_just_
     with counting_compiles() as compiled:
         jw.trajectory(m.MODEL, info, p, TIGHT, n=7)
         ((i, ts, xs, outs),) = jw.trajectory(m.MODEL, info, p, TIGHT, n=30)
-    assert compiled["sample_domain"] <= 1 and compiled["sample_outputs"] <= 1, compiled
-    dom, t0, x0 = m.MODEL.domains[i], info.t_entry[0], info.x_entry[0]
-    alone = jw.simulate.sample_domain(dom, t0, x0, ts, p, TIGHT)
+    assert compiled["sample_mode_outputs"] <= 1, compiled
+    modes, t0, x0 = m.MODEL.table, info.t_entry[0], info.x_entry[0]
+    alone = jw.simulate.sample_mode(modes, jnp.asarray(i), t0, x0, ts, p, TIGHT)
     assert ts.shape == (30,) and np.array_equal(np.asarray(xs), np.asarray(alone))
-    direct = jw.simulate.sample_outputs(dom, t0, x0, ts, alone, p)
+    memory = modes.enter(i, t0, x0, p)[0]
+    direct = jax.jit(jax.vmap(lambda t, x: modes.outputs(i, t, x, memory, p)))(ts, alone)
     for k, v in direct.items():
         np.testing.assert_allclose(np.asarray(outs[k]), np.asarray(v), rtol=1e-14, atol=1e-14, err_msg=k)

@@ -67,7 +67,7 @@ def _table(points, masses, unilateral, modes, edges, forces, rows=(), pushes=(),
                     conditions=conditions, outputs=outputs, own_outputs=lambda d, out: out,
                     transition=lambda *a: transition(unilateral, TOL, *a), cycle=False, max_visits=max_visits,
                     max_duration=3.0, columns=extra)
-    return HybridModel("chain", Section((), lambda z, p: z, lambda x, p: x), lambda i, x, p: jnp.zeros((1, 2)),
+    return HybridModel("chain", (), Section((), lambda z, p: z, lambda x, p: x), lambda i, x, p: jnp.zeros((1, 2)),
                        lambda info, p: jnp.zeros(2), modes=table)
 
 

@@ -62,8 +62,20 @@ import jaxwalk as jw  # noqa: E402
 from jaxwalk import config  # noqa: E402
 from jaxwalk.analysis import find_gait  # noqa: E402
 from jaxwalk.models import compass  # noqa: E402
-from jaxwalk.simulate import _armed  # noqa: E402  (the event conditions jaxwalk's flow uses)
 from jaxwalk.status import CODE, OK, STATUSES  # noqa: E402
+
+
+def _armed(f, i: int, sign: float, arm_time: float):
+    """Event condition ``i`` of a domain as jaxwalk's flow arms it
+    (:func:`jaxwalk.simulate._arm`): ``f`` over its scale, less (a guard) or plus (a
+    failure) a ramp of height 1 that decays to 0 over ``arm_time``, in seconds of
+    ramp."""
+    def cond(t, y, args, **kwargs):
+        entry, p, scales = args
+        ramp = jnp.maximum(0.0, 1.0 - (t - entry.t0) / arm_time)
+        return arm_time * ((f(t, y, entry, p) / scales[i]) + sign * ramp)
+
+    return cond
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPASS_Z = (0.3233885580586446, 1.4942048971002782, 1.8056788689865295)  # find_gait's answer

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..status import NEWTON, OK, STEP
+from .sensitivity import mode_durations
 from ..simulate import step
 from .fixedpoint import at_floor, newton_step, jacobian_program, usable
 
@@ -42,10 +43,11 @@ OUTCOMES, OUTCOME = NEWTON.names, NEWTON.code
 @eqx.filter_jit
 def _linearise_lanes(model, zs, ps, solver):
     """``vmap`` of ``linearise`` over ``zs (B, s)`` and the ``(B,)`` leaves of ``ps``:
-    ``(J (B, s, s), P(z) (B, s), status (B,), failed_domain (B,), durations (B, k))``."""
+    ``(J (B, s, s), P(z) (B, s), status (B,), failed_domain (B,), durations (B, k), the
+    visits' modes and edges (B, T) each)``: time in each mode, and the mode sequence."""
     def one(z, p):
         J, z1, info = jacobian_program(model, z, p, solver)
-        return J, z1, info.status, info.failed_domain, info.durations
+        return J, z1, info.status, info.failed_domain, mode_durations(model, info), info.modes, info.edges
 
     return jax.vmap(one)(zs, ps)
 
@@ -94,6 +96,7 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
     failed, dur = np.full(n, -1), np.zeros((n, k))
     last = np.zeros(n, bool)  # the next evaluation is the lane's last
     previous = np.full(n, np.inf)  # each lane's last residual
+    sequences = [None] * n  # each lane's last iterate's (modes, edges)
     idle_p = jax.tree.map(lambda x: x[:1], params)
 
     def call(fn, take):
@@ -121,15 +124,19 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
             continue
         back = []
         for j, i in enumerate(take):
-            Jj, z1j, st, fd, du = (a[j] for a in out)
+            Jj, z1j, st, fd, du, vm, ve = (a[j] for a in out)
             J[i], z1[i], failed[i], dur[i] = Jj, z1j, fd, du
+            sq = (tuple(vm), tuple(ve))
+            crossed = st == OK and sequences[i] is not None and sq != sequences[i]
+            sequences[i] = sq
             res = float(np.max(np.abs(z1j - z[i])))
             if st != OK:
                 outcome[i] = NEWTON.of(STEP, st)
             elif not usable(Jj, z1j, z[i], int(st)):
                 outcome[i] = OUTCOME["diverged"]
             elif last[i] or at_floor(res, previous[i], tol):
-                outcome[i] = OUTCOME["converged" if res <= tol else "not_converged"]
+                # Newton's last step crossed a change of the mode sequence: not one piece
+                outcome[i] = OUTCOME["sequence_changed" if crossed else "converged" if res <= tol else "not_converged"]
             else:
                 previous[i] = res
                 it = newton_step(z[i], Jj, z1j, eps)
@@ -143,6 +150,7 @@ def find_gaits(model, z0s, params, solver, tol: float = 1e-10, max_iter: int = 4
         screen = back + screen  # lanes in flight first: each lane's iterates are its own
         if on_round is not None:
             on_round(int(np.sum(outcome >= 0)))
-    stepped = outcome <= OUTCOME["singular"]  # the step from z ended ok
+    ok = [OUTCOME[k] for k in ("converged", "not_converged", "singular", "sequence_changed")]
+    stepped = np.isin(outcome, ok)  # the step from z ended ok
     residual = np.where(stepped, np.max(np.abs(z1 - z), axis=1), np.inf)
     return Lanes(z, z1, J, outcome, residual, iters, failed, dur)

@@ -27,6 +27,13 @@ class Gait(eqx.Module):
     iterations: Array
     jacobian: Array  # (s, s)
     info: StepInfo  # of the step from z
+    sequence_changed: bool = False  # Newton's last step crossed a change of the mode sequence
+
+
+def sequence(info) -> tuple:
+    """A step's sequence of ``(mode, edge)`` visits (host ints): what must stay the same
+    for ``dP/dz`` to be the derivative of one smooth piece of the step map."""
+    return tuple((int(m), int(e)) for m, e in zip(np.asarray(info.modes), np.asarray(info.edges)) if m >= 0)
 
 
 @program
@@ -85,7 +92,7 @@ def stalled(residual: float, ref: tuple, k: int, stall: int | None) -> tuple:
 
 
 def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10, max_iter: int = 40,
-           callback=None, stall: int | None = None):
+           callback=None, stall: int | None = None, seen: list | None = None):
     """Newton on ``F(z) = P(z) - z`` from the host, on the one compiled program
     :func:`linearise` (``(dP/dz, P(z), info)``) that also gives the eigenvalues: no
     Newton program of its own. The iteration and its stopping rule are
@@ -95,18 +102,24 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
 
     Returns ``(z, iterations, (J, P(z), info) at z)``; ``z`` is ``z0`` where an
     iterate left the gait (a failed step) or stopped being finite. ``callback(k,
-    residual, status name)`` after each evaluation (progress)."""
+    residual, status name)`` after each evaluation (progress). ``seen``, a list, gets
+    each evaluated iterate's mode sequence (:func:`sequence`; ``None`` where Newton
+    went back to its guess)."""
     eps = tol * 1e-2
     z = np.asarray(z0, float)
     lin = linearise(model, jnp.asarray(z), p, solver)
     previous, ref = np.inf, (np.inf, 0)
     for k in range(max_iter):
         J, z1, info = np.asarray(lin[0]), np.asarray(lin[1]), lin[2]
+        if seen is not None:
+            seen.append(sequence(info))
         residual = float(np.max(np.abs(z1 - z)))
         if callback is not None:
             callback(k, residual, name(info.status))
         if not usable(J, z1, z, int(info.status)):
             z = np.asarray(z0, float)
+            if seen is not None:
+                seen.append(None)  # back at the guess: no Newton step to judge
             return jnp.asarray(z), k, linearise(model, jnp.asarray(z), p, solver)
         if at_floor(residual, previous, tol):
             return jnp.asarray(z), k, lin
@@ -120,6 +133,8 @@ def newton(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-10,
         z, small = it
         lin = linearise(model, jnp.asarray(z), p, solver)
         if small:
+            if seen is not None:
+                seen.append(sequence(lin[2]))
             return jnp.asarray(z), k + 1, lin
     return jnp.asarray(z), max_iter, lin
 
@@ -129,9 +144,13 @@ def find_gait(model: HybridModel, z0: Array, p, solver: Solver, tol: float = 1e-
     """Newton from ``z0`` (:func:`newton`). Never raises for a bad guess: read
     ``status``/``residual``."""
     solver = solver.replace(adjoint="forward")
-    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter, callback, stall)
+    seen = []
+    z, iters, (J, z1, info) = newton(model, z0, p, solver, tol, max_iter, callback, stall, seen)
     residual = jnp.where(info.status == OK, jnp.max(jnp.abs(z1 - z)), jnp.inf)
-    return Gait(z, residual, info.status, jnp.asarray(iters), J, info)
+    # Newton linearises each iterate's own piece of the map: where its last step
+    # crossed to another sequence of modes, it is not known to converge in one piece
+    changed = len(seen) >= 2 and None not in seen[-2:] and seen[-1] != seen[-2] and int(info.status) == OK
+    return Gait(z, residual, info.status, jnp.asarray(iters), J, info, changed)
 
 
 def eigenvalues(J) -> np.ndarray:
@@ -141,9 +160,13 @@ def eigenvalues(J) -> np.ndarray:
 
 
 def gait_status(g: Gait, tol: float) -> str:
-    """``converged``, the step's failure name, or ``not_converged``."""
+    """``converged``, the step's failure name, ``not_converged``, or
+    ``sequence_changed`` (Newton's last step crossed a change of the mode sequence,
+    where ``dP/dz`` jumps: not linearised across silently)."""
     if int(g.status) != OK:
         return name(g.status)
+    if g.sequence_changed:
+        return "sequence_changed"
     if not np.isfinite(float(g.residual)) or float(g.residual) > tol:
         return "not_converged"
     return "converged"

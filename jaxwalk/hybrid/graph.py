@@ -68,10 +68,10 @@ class HybridModel(eqx.Module):
     (m g, for the cost of transport) and ``measures`` are optional."""
 
     name: str
+    domains: tuple[Domain, ...]  # () where the walker has its own mode table
     section: Section
     skeleton: Callable  # (mode index, x, p) -> (k, 2) polyline, stance contact at 0
     advance: Callable  # (StepInfo of a step, p) -> (2,) new stance contact - old one
-    domains: tuple[Domain, ...] = ()
     weight: Callable | None = None  # p -> total weight m g [N]
     measures: Measures | None = None
     modes: Modes | None = None  # the walker's own mode table (else its domains')

@@ -305,9 +305,14 @@ def _laws(spec: Spec, name: str, laws: dict):
     corrections = (lz,)
     if any("saturated_ankle" in v for v in laws.values()):  # a slot only where some mode has it
         off = np.asarray([pt.startswith("ns_") for pt, _ in spec.chain.rows])
-        corrections += (SaturatedAnkle(np.asarray("saturated_ankle" in own), off,
-                                       functools.partial(reaction, spec.chain)),)
+        corrections += (SaturatedAnkle(np.asarray("saturated_ankle" in own), off, _reaction(spec.chain)),)
     return law, corrections
+
+
+@functools.cache
+def _reaction(chain_):
+    """The stance foot's reaction on ``chain_`` (one object per chain: a law's static field)."""
+    return functools.partial(reaction, chain_)
 
 
 def _failing(name, ground_checks):
@@ -839,6 +844,7 @@ def build(ground_checks: bool = False, contacts: str = "paper", laws: tuple = ()
     if contacts == "unilateral":
         return HybridModel(
             name="knees_feet_unilateral",
+            domains=(),
             section=Section(SECTION, _embed, _project),
             skeleton=_skeleton(MODES_U),
             advance=advance_unilateral,
@@ -848,6 +854,7 @@ def build(ground_checks: bool = False, contacts: str = "paper", laws: tuple = ()
         )
     return HybridModel(
         name="knees_feet" if not ground_checks else "knees_feet_ground",
+        domains=(),
         section=Section(SECTION, _embed, _project),
         skeleton=skeleton,
         advance=advance,

@@ -43,7 +43,7 @@ def run(job: Job, out=None) -> GaitResult:
     from ..analysis.fixedpoint import eigenvalues, find_gait, gait_status
     from ..progress import note
     from ..simulate import trajectory
-    from .records import durations_of, failure_of, feasibility_of, finite_or_none, named, segments_of
+    from .records import durations_of, failure_of, feasibility_of, finite_or_none, named, segments_of, sequence_of
 
     cfg = job.cfg
     model, p, solver = cfg.model, cfg.params, cfg.solver
@@ -70,6 +70,7 @@ def run(job: Job, out=None) -> GaitResult:
         "failure": failure_of(model, info),
         "period": float(jnp.sum(info.durations)) if ok else None,
         "durations": durations_of(model, info) if ok else None,
+        **({} if model.table.cycle else {"sequence": sequence_of(model, info) if int(info.status) == 0 else None}),
         "step_length": float(model.step_length(info, p)) if ok else None,
         "eigenvalues": [[float(e.real), float(e.imag)] for e in eig] if ok else None,
         "eigenvalue_magnitudes": [float(abs(e)) for e in eig] if ok else None,
