@@ -303,13 +303,13 @@ class StepInfo(eqx.Module):
 
 
 def _visits(modes, d, x: Array, p, solver: Solver, status, first: int = 0):
-    """The event loop: visits from mode ``d`` in padded state ``x`` until the section
-    edge fires, a failure, or (a graph table) ``max_visits`` visits (``zeno``). One
+    """The event loop of a cycle: visits from mode ``d`` in padded state ``x`` until
+    the section edge fires or a failure (a graph's: :func:`_graph_visits`). One
     ``lax.scan`` around one ``diffeqsolve``; a lane that is done (or has failed) runs
     its remaining visits with ``t1 = t0``, i.e. at no cost.
 
     **Returns:** ``(x_end, StepInfo)``: ``x_end`` the padded state on the section."""
-    T = modes.max_visits - first if modes.cycle else modes.max_visits
+    T = modes.max_visits - first
     sec_mode, sec_edge = modes.section
     idle = jnp.asarray(CODE["nonfinite"])
 
@@ -339,6 +339,40 @@ def _visits(modes, d, x: Array, p, solver: Solver, status, first: int = 0):
     return x_end, info
 
 
+def _graph_visits(modes, d, e, x: Array, p, solver: Solver, status, pending):
+    """:func:`_visits` of a graph table, each visit begun by the transition its
+    predecessor's edge asks for (``pending``; the first: the section's edge ``e`` of
+    mode ``d`` in state ``x`` where a step starts, none for an approach), so that a
+    step's program holds the transition once."""
+    sec_mode, sec_edge = modes.section
+    idle = jnp.asarray(CODE["nonfinite"])
+
+    def body(carry, _):
+        d, e, t, x, status, done, failed, pending = carry
+        live = ~done & (status == OK)
+        d1, x1, code = modes.transition(d, e, t, x, p)
+        take = live & pending
+        failed = jnp.where(take & (code != OK), d, failed)
+        status = jnp.where(take, code, status)
+        moved = take & (code == OK)
+        d, x = jnp.where(moved, d1, d), jnp.where(moved, x1, x)
+        live = live & (status == OK)
+        f = flow(modes, d, t, x, p, solver, jnp.where(live, status, idle))
+        ok = live & (f.status == OK)
+        section = ok & (d == sec_mode) & (f.edge == sec_edge)
+        failed = jnp.where(live & (f.status != OK), d, failed)
+        status = jnp.where(live, f.status, status)
+        log = (jnp.where(live, d, -1), jnp.where(ok, f.edge, -1), t, jnp.where(live, f.t - t, 0.0),
+               x, f.x, f.num_steps)
+        return (d, f.edge, f.t, f.x, status, done | section, failed, ok & ~section), log
+
+    init = (jnp.asarray(d), jnp.asarray(e), jnp.asarray(0.0), x, status, jnp.asarray(False),
+            jnp.where(status == OK, -1, d), jnp.asarray(pending))
+    (_, _, _, x_end, status, done, failed, _), log = jax.lax.scan(body, init, None, length=modes.max_visits)
+    status = jnp.where((status == OK) & ~done, CODE["zeno"], status)
+    return x_end, StepInfo(status, failed, *log, 0)
+
+
 def step(model: HybridModel, z: Array, p, solver: Solver, prior=None) -> tuple[Array, StepInfo]:
     """The step map ``P: z -> z'`` on the Poincare section.
 
@@ -353,9 +387,13 @@ def step(model: HybridModel, z: Array, p, solver: Solver, prior=None) -> tuple[A
     if prior is not None:
         status = jnp.where(prior != OK, prior, status)
     modes = model.table
-    d, x, code = modes.start(modes.pad(model.section.embed(z, p), modes.section[0]), p)
-    status = jnp.where(status == OK, code, status)
-    x_end, info = _visits(modes, d, x, p, solver, status)
+    x = modes.pad(model.section.embed(z, p), modes.section[0])
+    if modes.cycle:
+        d, x, code = modes.start(x, p)
+        status = jnp.where(status == OK, code, status)
+        x_end, info = _visits(modes, d, x, p, solver, status)
+    else:  # the section's transition is the first visit's
+        x_end, info = _graph_visits(modes, *modes.section, x, p, solver, status, True)
     z1 = model.section.project(modes.unpad(x_end, modes.section[0]), p)
     return jnp.where(info.status == OK, z1, z), info
 
@@ -370,7 +408,10 @@ def approach(model: HybridModel, first: int, x: Array, p, solver: Solver):
     **Returns:** ``(z (s,), StepInfo)``; on failure ``z`` is zeros (NaN-free)."""
     status = jnp.where(jnp.all(jnp.isfinite(x)), OK, CODE["nonfinite"])
     modes = model.table
-    x_end, info = _visits(modes, first, modes.pad(x, first), p, solver, status, first if modes.cycle else 0)
+    if modes.cycle:
+        x_end, info = _visits(modes, first, modes.pad(x, first), p, solver, status, first)
+    else:
+        x_end, info = _graph_visits(modes, first, 0, modes.pad(x, first), p, solver, status, False)
     z = model.section.project(modes.unpad(x_end, modes.section[0]), p)
     return jnp.where(info.status == OK, z, jnp.zeros_like(z)), info
 

@@ -132,8 +132,10 @@ def _take(v, idx, fill):
 
 def _traced(d, t):
     """The mode index and the time as arrays: through ``eqx.filter_jit`` a Python
-    int or float would be static, and every new one would compile the table again."""
-    return jnp.asarray(d), jnp.asarray(t, float)
+    int or float would be static, and every new one would compile the table again.
+    Neither weakly typed: an index that is a Python int at one call site and an
+    array at another would be two traces of the same function (two programs)."""
+    return jax.lax.convert_element_type(d, int), jax.lax.convert_element_type(t, float)
 
 
 def _tuples(v):
@@ -275,6 +277,20 @@ class ChainModes(Modes):
         memory = jnp.stack(parts)
         return memory, self.hooks[0](*self._loop(d, dyn, u, t0, memory, p), p)
 
+    def arrive(self, d, t0, x0, p):
+        """``(edges, qdd)`` at the entry ``(t0, x0)`` of mode ``d``: its edges (as
+        :meth:`enter`'s conditions) and its accelerations, from one closed loop (what a
+        transition asks of a candidate)."""
+        return self._arrive(*_traced(d, t0), x0, p)
+
+    @eqx.filter_jit
+    def _arrive(self, d, t0, x0, p):
+        dyn, u = self._terms(d, x0, p)
+        f = dyn.Minvh - dyn.MinvB @ u
+        parts = [jnp.asarray(t0, float)] + [v for s in self.corrections for v in _rebuilt(s, d).enter(dyn, u, f, p)]
+        loop = self._loop(d, dyn, u, t0, jnp.stack(parts), p)
+        return self.hooks[0](*loop, p)[0], loop[2]
+
     def vector_field(self, d, t, x, memory, p):
         return jnp.concatenate([x[x.shape[0] // 2:], self._closed_loop(*_traced(d, t), x, memory, p)[2]])
 
@@ -397,7 +413,8 @@ def _cross(r, f):
 
 
 def virtual_work(chain: Chain, dyn: ChainState, qdd, lam, u, v, p) -> Array:
-    """The generalised force along the link-angle direction ``v`` ``(A,)`` that the
+    """The generalised force along the link-angle direction ``v`` ``(A,)`` (or each of
+    ``v`` ``(k, A)``: ``(k,)``, one linearisation of the chain for all) that the
     mode's own coordinates do not span: ``sum_i f_i . dr_i - sum_r lam_r d(row_r) - u
     . d(inputs)``, ``f_i = m_i (a_i + g y)``, the displacements those of ``v`` at the
     mode's link angles, the root fixed. Where ``v`` opens one constraint the chart
@@ -408,8 +425,12 @@ def virtual_work(chain: Chain, dyn: ChainState, qdd, lam, u, v, p) -> Array:
     for i, push in dyn.applied:  # a push does its own work
         f = f.at[2 * i: 2 * i + 2].add(-push)
     a = angles_of(dyn.row["angles"], dyn.q, chain.fixed)
-    _, dpts = jax.jvp(lambda a_: chain.points(a_, dyn.row["root"], p), (a,), (v,))
-    work = f @ dpts["masses"].reshape(-1)
-    for i, (pt, ax) in enumerate(chain.rows):
-        work = work - jnp.where(dyn.row["held"][i], lam[i], 0.0) * dpts[pt][ax]
-    return work - u @ chain.inputs(v)
+
+    def one(v):
+        dpts = jax.jvp(lambda a_: chain.points(a_, dyn.row["root"], p), (a,), (v,))[1]
+        work = f @ dpts["masses"].reshape(-1)
+        for i, (pt, ax) in enumerate(chain.rows):
+            work = work - jnp.where(dyn.row["held"][i], lam[i], 0.0) * dpts[pt][ax]
+        return work - u @ chain.inputs(v)
+
+    return one(v) if v.ndim == 1 else jax.vmap(one)(v)

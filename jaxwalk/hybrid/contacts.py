@@ -174,17 +174,21 @@ def _floating(chain: Chain, unilateral: Unilateral, root, p):
     return positions
 
 
-def impact(chain: Chain, unilateral: Unilateral, root, a, ad, rows, p):
-    """A plastic impact of the whole chain (its root free) onto the candidate rows
-    ``rows`` ``(R,)``: ``(post-impact link rates (A,), impulses (R,), every row's rate
-    after (R,))``; the chain at link angles ``a`` with rates ``ad`` and its root at
-    rest before."""
+def floating(chain: Chain, unilateral: Unilateral, root, a, p):
+    """``(M (A+2, A+2), E (R, A+2))`` of the floating model at link angles ``a``: its
+    mass matrix and the candidate rows' Jacobian."""
     positions = _floating(chain, unilateral, root, p)
-    q = jnp.concatenate([jnp.zeros(2), a])
+    Jm, E = jax.jacfwd(positions)(jnp.concatenate([jnp.zeros(2), a]))
+    M = point_mass_terms(Jm, jnp.zeros(Jm.shape[0]), chain.masses(p), chain.gravity(p))[0]
+    return M, E
+
+
+def impact(M, E, ad, rows):
+    """A plastic impact of the whole chain (its root free) onto the candidate rows
+    ``rows`` ``(R,)``, ``M`` and ``E`` the floating model's (:func:`floating`):
+    ``(post-impact link rates (A,), impulses (R,), every row's rate after (R,))``; the
+    chain's link rates ``ad`` before, its root at rest."""
     qd = jnp.concatenate([jnp.zeros(2), ad])
-    Jm, E = jax.jacfwd(positions)(q)
-    k2 = Jm.shape[0]
-    M = point_mass_terms(Jm, jnp.zeros(k2), chain.masses(p), chain.gravity(p))[0]
     w = jnp.where(rows, 1.0, 0.0)
     Em = w[:, None] * E
     MinvET = jnp.linalg.solve(M, Em.T)
@@ -207,54 +211,62 @@ def transition(unilateral: Unilateral, tol: float, modes, d, e, t, x, p):
                          unilateral.rows().index((c, None)) for c in names])  # each constraint's rate row
     perm = jnp.asarray(unilateral.swap)
 
-    def state(m, a2, ad2):
+    def state(m, a2, ad2):  # noqa: E306
         """The padded state of mode ``m`` at link angles ``a2`` and rates ``ad2``."""
         pick = modes.row(m)["pick"]
         take = lambda v: jnp.where(pick >= 0, v[jnp.maximum(pick, 0)], 0.0)  # noqa: E731
         return jnp.concatenate([take(a2), take(ad2)])
 
     x_rows = jnp.asarray([ax == 0 for _, ax in unilateral.rows()])  # tangential: sticking friction
+    M, E = floating(chain, unilateral, r["root"], a, p)  # every candidate's impact model
 
     def one(k):
         target = r["cand"][e, k]
         hit = r["cand_impact"][e, k]
         swap = r["cand_swap"][e, k]
         m2, via = jnp.maximum(target, 0), r["cand_via"][e, k]
-        r2 = modes.row(m2)
-        gone = r["cand_release"][e, k]
 
-        def consistent(rows):
-            """Whether the impact onto ``rows`` and the candidate's entry are consistent
-            (see the module docstring), its state there and its impulses."""
-            ad1, impulse, rates = impact(chain, unilateral, r["root"], a, ad, rows, p)
+        def velocities(rows):
+            """The impact onto ``rows``: whether it pushes and leaves the rest
+            separating, the link angles and rates after it (relabelled), the impulses."""
+            ad1, impulse, rates = impact(M, E, ad, rows)
             ad1 = jnp.where(hit, ad1, ad)
             pushes = jnp.all(jnp.where(r["cand_push"][e, k] & rows, impulse, 0.0) >= -tol)
             leaves = jnp.all(jnp.where(r["cand_check"][e, k], rates[row_of], 0.0) >= -tol)
             a2, ad2 = jnp.where(swap, a[perm], a), jnp.where(swap, ad1[perm], ad1)
-            x2 = state(m2, a2, ad2)
-            memory, (edges, _) = modes.enter(m2, t, x2, p)
-            forces_ok = jnp.all(jnp.where(r2["constraint_active"], edges, 0.0) >= -tol)
-            # a constraint the impact held and the candidate lets go: held, its force
-            # would pull (in the impact's mode); let go, its gap opens (in the candidate)
-            pull = modes.enter(via, t, state(via, a2, ad2), p)[1][0]
-            pulls = jnp.all(jnp.where(gone, pull, 0.0) <= tol)
-            q2, qd2 = x2[:n], x2[n:]
-            qdd = modes.vector_field(m2, t, x2, memory, p)[n:]
-            gap = lambda q: unilateral.gaps(chain, angles_of(r2["angles"], q, chain.fixed), r2["root"], p)  # noqa: E731
-            acc = jax.jvp(lambda q: jax.jvp(gap, (q,), (qd2,))[1], (q2,), (qd2,))[1] + jax.jvp(gap, (q2,), (qdd,))[1]
-            opens = jnp.all(jnp.where(gone, acc, 0.0) >= -tol)
-            ok = (target >= 0) & jnp.where(hit, pushes & leaves & pulls & opens, True) & forces_ok
-            return ok, x2, impulse
+            return pushes & leaves, a2, ad2, impulse
 
         rows = r["cand_rows"][e, k]
-        stick, x2, impulse = consistent(rows)
-        # the same contacts without friction: where only they are consistent, the
-        # contacts would slide through the impact
-        slide = hit & consistent(rows & ~x_rows)[0]
-        return stick, slide, m2, x2, hit & _slips(unilateral, rows, impulse, p)
+        moved, a2, ad2, impulse = velocities(rows)
+        # the same contacts without friction: where only they could take the impact,
+        # the contacts would slide through it
+        slide = hit & (target >= 0) & velocities(rows & ~x_rows)[0]
+        return moved, slide, m2, via, state(m2, a2, ad2), state(via, a2, ad2), hit & _slips(unilateral, rows, impulse, p)
 
     C = r["cand"].shape[1]
-    sticks, slides, ms, xs, slips = jax.vmap(one)(jnp.arange(C))
+    moved, slides, ms, vias, xs, xvs, slips = jax.vmap(one)(jnp.arange(C))
+    # each candidate's entry and, where its impact held more, the impact's mode's: one
+    # closed loop for all, in turn (lax.map: the flow's own program of the closed loop,
+    # not a batched copy of it)
+    edges, qdd = jax.lax.map(lambda a_: modes.arrive(a_[0], t, a_[1], p),
+                             (jnp.concatenate([ms, vias]), jnp.concatenate([xs, xvs])))
+
+    def settle(k):
+        """Whether candidate ``k`` is consistent at its entry (see the module docstring)."""
+        r2 = modes.row(ms[k])
+        forces_ok = jnp.all(jnp.where(r2["constraint_active"], edges[k], 0.0) >= -tol)
+        # a constraint the impact held and the candidate lets go: held, its force
+        # would pull (in the impact's mode); let go, its gap opens (in the candidate)
+        gone = r["cand_release"][e, k]
+        pulls = jnp.all(jnp.where(gone, edges[C + k], 0.0) <= tol)
+        q2, qd2 = xs[k][:n], xs[k][n:]
+        gap = lambda q: unilateral.gaps(chain, angles_of(r2["angles"], q, chain.fixed), r2["root"], p)  # noqa: E731
+        acc = jax.jvp(lambda q: jax.jvp(gap, (q,), (qd2,))[1], (q2,), (qd2,))[1] + jax.jvp(gap, (q2,), (qdd[k],))[1]
+        opens = jnp.all(jnp.where(gone, acc, 0.0) >= -tol)
+        hit = r["cand_impact"][e, k]
+        return (r["cand"][e, k] >= 0) & jnp.where(hit, moved[k] & pulls & opens, True) & forces_ok
+
+    sticks = jax.vmap(settle)(jnp.arange(C))
     count = jnp.sum(sticks)
     k = jnp.argmax(sticks)
     code = r["edge_code"][e]

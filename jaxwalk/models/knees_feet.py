@@ -555,8 +555,8 @@ def _contacts(dyn, u, qdd, lam, p):
     kind = r["stance_kind"]
     f_heel = jnp.stack([F[1] - toe, F[1], 0.0, lam[0]])[kind]
     f_toe = jnp.stack([toe, 0.0, F[1], F[1] - lam[0]])[kind]
-    knees = [virtual_work(CHAIN_U, dyn, qdd, lam, u, jnp.asarray(_KNEES[k]), p) for k in ("s_knee", "ns_knee")]
-    forces = jnp.stack([f_heel, f_toe, lam[3], lam[2]] + knees)
+    knees = virtual_work(CHAIN_U, dyn, qdd, lam, u, jnp.asarray(np.stack([_KNEES["s_knee"], _KNEES["ns_knee"]])), p)
+    forces = jnp.concatenate([jnp.stack([f_heel, f_toe, lam[3], lam[2]]), knees])
     gaps = jnp.stack([pts["s_heel"][1], pts["s_toe"][1], pts["ns_heel"][1], pts["ns_toe"][1], a[1] - a[2],
                       a[4] - a[3]])
     return forces, gaps, F, S
