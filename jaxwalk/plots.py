@@ -345,6 +345,8 @@ OUTCOME_COLOURS = {
     "converged": "#2ca02c", "not_converged": "#bcbd22", "fall": "#d62728", "scuff": "#ff7f0e",
     "contact_pull": "#9467bd", "slip": "#8c564b", "tip": "#e377c2", "hyperextension": "#17becf",
     "guard_order": "#1f77b4", "time_limit": "#7f7f7f", "solver_failed": "#000000", "nonfinite": "#444444",
+    # contacts = "unilateral"
+    "undeclared": "#f7b6d2", "inconsistent": "#c5b0d5", "ambiguous": "#dbdb8d", "zeno": "#9edae5",
 }
 
 
@@ -439,7 +441,39 @@ def survival_curve(radii, counts, ci, outcome_names, path, title=""):
     plt.close(fig)
 
 
-OUTCOME_COLOURS.update({"singular": "#aec7e8", "diverged": "#c49c94"})
+OUTCOME_COLOURS.update({"singular": "#aec7e8", "diverged": "#c49c94", "sequence_changed": "#ffbb78"})
+
+
+def search_points(pts, rho, status, outcome_names, labels, path, title=""):
+    """A sampled search, every pair of its fields: each point (``pts (P, D)``) by
+    its most stable gait's spectral radius (``rho (P,)``, inf where none) or, where
+    no gait exists, by its failure (``status (P,)``, codes into ``outcome_names``)."""
+    from matplotlib.patches import Patch
+
+    d = pts.shape[1]
+    pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]
+    cols = min(3, len(pairs))
+    rows = -(-len(pairs) // cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)
+    colours = [OUTCOME_COLOURS.get(n, "#aaaaaa") for n in outcome_names]
+    gait = np.isfinite(rho)
+    for a, (i, j) in zip(axs.ravel(), pairs):
+        a.scatter(pts[~gait, i], pts[~gait, j], c=[colours[int(c)] for c in status[~gait]], s=22, marker="x")
+        if gait.any():
+            im = a.scatter(pts[gait, i], pts[gait, j], c=rho[gait], cmap="viridis", vmin=0.0, vmax=2.0, s=26)
+            fig.colorbar(im, ax=a, label="spectral radius", extend="max")
+        a.set_xlabel(labels[i])
+        a.set_ylabel(labels[j])
+    for a in axs.ravel()[len(pairs):]:
+        a.axis("off")
+    present = sorted(set(int(c) for c in status[~gait]))
+    if present:
+        axs.ravel()[0].legend(handles=[Patch(color=colours[c], label=f"no gait: {outcome_names[c]}") for c in present],
+                              fontsize=7, loc="best")
+    fig.suptitle(title + " (dots: a gait, by spectral radius; crosses: none, by the failure)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def _search_panel(ax, xs, ys, rho, status, outcome_names, labels, fig):

@@ -48,7 +48,8 @@ STEP = Outcomes(
     ("fall", "the hip went below its limit"),
     ("scuff", "a free foot point went below the ground"),
     ("contact_pull", "a pinned contact would have to pull (normal force < 0)"),
-    ("slip", "the friction ratio exceeded the friction coefficient (when enforced)"),
+    ("slip", "a contact would slide: its friction ratio exceeded mu (when enforced), or an impact has no "
+             "sticking answer but a sliding one (contacts = unilateral)"),
     ("tip", "the centre of pressure left the foot (when enforced)"),
     ("hyperextension", "a knee bent backwards"),
     ("guard_order", "the domain's exit guard was already past on entry"),

@@ -186,6 +186,28 @@ def test_cli_writes_summary_arrays_and_pictures(cli_run):
         assert (out / f).stat().st_size > 1000
 
 
+def test_centred_on_initial_it_walks_the_same_states_without_solving_for_a_gait(cli_run, monkeypatch):
+    """center = "initial" with [initial] the gait the full run found: the same states
+    and outcomes, bitwise, and no Newton (so no eigenvalues to report)."""
+    import jaxwalk.analysis.fixedpoint as fp
+
+    def no(*a, **k):
+        raise AssertionError("center = initial must not run Newton")
+
+    monkeypatch.setattr(fp, "find_gait", no)
+    full = json.loads((cli_run / "full" / "summary.json").read_text())
+    z = dict(zip(full["coordinates"], full["fixed_point"]["state"]))
+    cfg = cli_run / "initial.toml"
+    cfg.write_text(CONFIG.replace("[basin]\n", '[basin]\ncenter = "initial"\n') + "[initial]\n" + "".join(f"{k} = {v!r}\n" for k, v in z.items()))
+    assert main(["basin", str(cfg), "--out", str(cli_run / "initial"), "--quiet"]) == 0
+    s = json.loads((cli_run / "initial" / "summary.json").read_text())
+    assert s["status"] == "initial" and s["center"] == "initial" and s["fixed_point"]["spectral_radius"] is None
+    assert s["outcomes"] == full["outcomes"]
+    a, ref = _arrays(cli_run / "initial"), _arrays(cli_run / "full")
+    for k in ("states", "outcome", "survived", "failed_step", "final_state", "z_star"):
+        np.testing.assert_array_equal(a[k], ref[k])
+
+
 def test_interrupted_and_resumed_run_ends_with_the_same_arrays(cli_run):
     cfg, ref = str(cli_run / "basin.toml"), _arrays(cli_run / "full")
     out = cli_run / "resumed"
@@ -335,6 +357,7 @@ def test_resuming_with_a_changed_config_is_refused(cli_run, capsys):
     ("basin.tol", "'small'", "basin.tol: expected a number"),
     ("basin.batch", "1", "basin.batch: must be in [2"),
     ("basin.stop_near", "1", "basin.stop_near: expected true or false"),
+    ("basin.center", "'z'", "basin.center: must be one of gait, initial"),
     ("basin.colour", "1", "basin.colour: unknown key"),
     ("basin.slices", '[{coords = ["th_st", "knee"], resolution = 5, half_widths = [0.1, 0.1]}]',
      "basin.slices[0].coords: expected 2 different section coordinates"),

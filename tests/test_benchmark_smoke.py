@@ -135,3 +135,15 @@ def test_the_stiffness_benchmark_takes_stability_from_the_tableau_and_steps_from
     (row,) = mod.measure(config.load(ROOT / "configs" / "compass.toml"), samples=2)
     assert row["domain"] == "ss" and 0 < row["accepted_steps_here"] <= row["solver_steps_in_step_map"]
     assert row["stable_over_step_min"] > 10
+
+
+def test_the_contacts_benchmark_measures_both_contact_models_on_one_gait(tmp_path):
+    out = _bench("contacts").main(["--config", str(ROOT / "configs" / "compass.toml"), "--runs", "1",
+                                   "--json", str(tmp_path / "c.json")])
+    paper, uni = out["rows"]["paper"], out["rows"]["unilateral"]
+    assert paper["model"] == "compass" and uni["model"] == "compass_unilateral"
+    # point feet: the same gait either way (tests/test_unilateral.py pins it bitwise), one visit each
+    assert paper["status"] == uni["status"] == "ok" and paper["solver_steps"] == uni["solver_steps"] > 0
+    assert all(r["stablehlo_lines"] > 100 and r["ms_per_step"] > 0 for r in (paper, uni))
+    assert out["ratio"]["stablehlo_lines"] == round(uni["stablehlo_lines"] / paper["stablehlo_lines"], 2)
+    assert json.loads((tmp_path / "c.json").read_text())["ratio"] == out["ratio"]

@@ -116,7 +116,7 @@ def test_physically_meaningless_values_are_refused(assignment, message):
 
 
 def _spec(steps, tol, half=0.1, radii=(0.01,)):
-    return Spec(steps, tol, False, 64, 8, (Slice((0, 1), (5, 5), (half, half)),),
+    return Spec(steps, tol, False, "gait", 64, 8, (Slice((0, 1), (5, 5), (half, half)),),
                 Survival(radii, 10, "ball", (1.0, 1.0, 1.0), 0))
 
 

@@ -158,10 +158,12 @@ def test_three_fields_and_a_sample_run(tmp_path):
     path = tmp_path / "sample.toml"
     base = models.__file__.rsplit("/jaxwalk/", 1)[0] + "/configs/compass.toml"
     path.write_text(f'base = "{base}"\n[search]\nbatch = 4\n[search.sample]\nn = 6\nseed = 3\n'
-                    '[search.sample.box]\nslope = [0.05, 0.06]\n')
+                    '[search.sample.box]\nslope = [0.05, 0.06]\nhip_mass = [9.0, 11.0]\n')
     assert main(["search", str(path), "--out", str(tmp_path / "sample")]) == 0
     s = json.loads((tmp_path / "sample" / "summary.json").read_text())
     assert s["n_points"] == 6 and s["counts"].get("converged") == 6
+    assert "search_points.png" in s["files"]  # a sample of two fields: the points, pair by pair
+    assert (tmp_path / "sample" / "search_points.png").stat().st_size > 1000
 
 
 def test_a_sobol_sample_covers_the_box_more_evenly_than_a_random_one():

@@ -6,6 +6,9 @@ The ``[basin]`` table of a config (validated by :func:`spec`)::
     steps = 60          # K: steps walked from each state
     tol = 1e-6          # converged: |z_K - z*|_inf < tol (see jaxwalk.batch)
     stop_near = false   # true: a lane within tol of z* after a step is converged and stops
+    center = "gait"     # z*: the gait Newton finds from [initial]; "initial": [initial] itself
+                        # (the same states under another model option, whose own step may not
+                        # return to it: then no lane converges, and the outcomes say how each ends)
     chunk = 1024        # states per chunk: the unit of work saved (and resumed)
     batch = 128         # lanes per batched call (a multiple of the device count)
     [[basin.slices]]    # any number: a grid over two section coordinates,
@@ -52,7 +55,8 @@ from . import Chunked, chunked
 
 DISTRIBUTIONS = ("ball", "sphere", "cube")
 # the keys of each table this module checks (docs/configs.md documents them all)
-TABLES = {"basin": ("steps", "tol", "stop_near", "chunk", "batch", "slices", "survival"),
+CENTERS = ("gait", "initial")
+TABLES = {"basin": ("steps", "tol", "stop_near", "center", "chunk", "batch", "slices", "survival"),
           "basin.slices": ("coords", "resolution", "half_widths"),
           "basin.survival": ("radii", "samples", "distribution", "scale", "seed")}
 ARRAYS = ("outcome", "survived", "failed_step", "z")  # fields of a chunk file
@@ -79,6 +83,7 @@ class Spec:
     steps: int
     tol: float
     stop_near: bool
+    center: str  # one of CENTERS
     chunk: int
     batch: int
     slices: tuple[Slice, ...]
@@ -139,6 +144,9 @@ def spec(cfg: Config) -> Spec:
     stop_near = t.get("stop_near", False)
     if not isinstance(stop_near, bool):
         raise ConfigError(f"basin.stop_near: expected true or false, got {stop_near!r}")
+    center = t.get("center", "gait")
+    if center not in CENTERS:
+        raise ConfigError(f"basin.center: must be one of {', '.join(CENTERS)}, got {center!r}")
     chunk = number("basin.chunk", t.get("chunk", 1024), "int", lo=1, hi=10_000_000, open_lo=False)
     batch = number("basin.batch", t.get("batch", 128), "int", lo=2, hi=100_000, open_lo=False)
     slices = t.get("slices", [])
@@ -148,7 +156,7 @@ def spec(cfg: Config) -> Spec:
     survival = _survival(t["survival"], names) if "survival" in t else None
     if not slices and survival is None:
         raise ConfigError("basin: nothing to do (give [[basin.slices]] and/or [basin.survival])")
-    return Spec(steps, tol, stop_near, chunk, batch, slices, survival)
+    return Spec(steps, tol, stop_near, center, chunk, batch, slices, survival)
 
 
 # ---- the states ---------------------------------------------------------------------------
@@ -240,8 +248,8 @@ def digest(cfg: Config, zs: np.ndarray, z_star) -> str:
 class Gait(NamedTuple):
     z: np.ndarray  # (s,) the fixed point
     residual: float
-    jacobian: np.ndarray  # (s, s) dP/dz there
-    status: str  # converged, not_converged or the failure of the step
+    jacobian: np.ndarray | None  # (s, s) dP/dz there (None: center = "initial")
+    status: str  # converged, not_converged or the failure of the step; "initial": not solved
     failure: dict | None  # where the step failed (records.failure_of)
 
 
@@ -331,8 +339,8 @@ def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
     out = Path(out)
     config_hash = _config_hash(cfg)
     Store.refuse_other(out / "chunks", "config", config_hash, "basin")  # before Newton
-    gait = gait_of(cfg, out)
-    if gait.status != "converged":
+    gait = gait_of(cfg, out) if sp.center == "gait" else Gait(np.asarray(cfg.initial), float("nan"), None, "initial", None)
+    if gait.status not in ("converged", "initial"):
         s = {"command": "basin", "model": cfg.model.name, "status": gait.status,
              "reason": f"Newton from [initial] found no gait ({gait.status}"
                        + (f" in domain {gait.failure['domain']} at t = {gait.failure['time']:.3g} s)" if gait.failure
@@ -341,8 +349,11 @@ def run(job: Chunked, out, devices=None, stream=None) -> Basin | None:
              "config": cfg.raw}
         return Basin(s, None)
     z_star = np.asarray(gait.z)
-    rho = float(np.max(np.abs(np.linalg.eigvals(gait.jacobian))))
+    rho = float(np.max(np.abs(np.linalg.eigvals(gait.jacobian)))) if gait.jacobian is not None else 0.0
     warnings = warnings_of(sp, rho, z_star, cfg.schema["section"], cfg.schema["angles"])
+    if gait.jacobian is None:
+        warnings.append("basin.center = initial: z* is [initial], not solved for; a lane converges only "
+                        "if the step returns to it")
     for w in warnings:
         print(f"jaxwalk: warning: {w}", file=stream or sys.stderr)
     zs, group, group_names = states(sp, z_star)
@@ -431,16 +442,17 @@ def _share(outcome) -> dict:
 def summarize(cfg, sp, gait, zs, group, group_names, res, timing, n_devices) -> dict:
     """``summary.json`` content: totals, per slice, per radius (Wilson 95 % CIs)."""
     names = list(cfg.model.section.coordinates)
-    ev = np.linalg.eigvals(gait.jacobian)
+    ev = np.linalg.eigvals(gait.jacobian) if gait.jacobian is not None else np.zeros(0)
     ev = ev[np.argsort(-np.abs(ev))]
     fail = res.outcome >= 2
     s = {
-        "command": "basin", "model": cfg.model.name, "status": "converged", **_share(res.outcome),
-        "steps": sp.steps, "tol": sp.tol, "stop_near": sp.stop_near, "chunk": sp.chunk, "batch": sp.batch, "devices": n_devices,
+        "command": "basin", "model": cfg.model.name, "status": gait.status, **_share(res.outcome),
+        "steps": sp.steps, "tol": sp.tol, "stop_near": sp.stop_near, "center": sp.center, "chunk": sp.chunk, "batch": sp.batch, "devices": n_devices,
         "coordinates": names,
-        "fixed_point": {"state": [float(v) for v in gait.z], "residual": float(gait.residual),
+        "fixed_point": {"state": [float(v) for v in gait.z],
+                        "residual": None if gait.jacobian is None else float(gait.residual),
                         "eigenvalue_magnitudes": [float(abs(e)) for e in ev],
-                        "spectral_radius": float(np.max(np.abs(ev)))},
+                        "spectral_radius": float(np.max(np.abs(ev))) if len(ev) else None},
         "failed_step": {"median": float(np.median(res.failed_step[fail])) if fail.any() else None,
                         "max": int(res.failed_step[fail].max()) if fail.any() else None},
         "slices": [], **timing, "config": cfg.raw,

@@ -597,11 +597,16 @@ def plots_of(cfg: Config, sp: Spec, pts, arrays: dict, out: Path) -> list[str]:
         plots.search_slices(ax[0], ax[1], ax[2][ks], rho[:, :, ks], st[:, :, ks], OUTCOMES, labels,
                             out / "search_slices.png", title=title)
         return ["search_slices.png"]
+    files = []
+    if sp.sample is not None and pts.shape[1] >= 2:
+        plots.search_points(pts, arrays["best_spectral_radius"], arrays["point_status"], OUTCOMES, labels,
+                            out / "search_points.png", title=title)
+        files.append("search_points.png")
     x = pts[:, 0]
     plots.search_branches(x[arrays["gait_point"]], arrays["gait_spectral_radius"], arrays["gait_state"],
                           arrays["gait_family"], labels[0], list(arrays["coordinates"]),
                           out / "search_branches.png", title=title)
-    return ["search_branches.png"]
+    return files + ["search_branches.png"]
 
 
 def _best_quantities(arrays: dict, n_points: int) -> np.ndarray:
