@@ -6,8 +6,9 @@ XLA compile seconds, the best of ``--runs`` runs of one step from ``[initial]``
 (after a first), the solver steps it took, ms per solver step, the visits it made
 and how it ended; then the ratios unilateral / paper. The two steps need not take
 the same path (under unilateral contacts the physics picks the modes, and a step
-may end early by a named failure), so ms per solver step is the like-for-like
-cost and ms per step what a user waits.
+may end early by a named failure, and its transitions, each a complementarity
+check over several candidates, weigh more in a short step), so the cost per
+evaluation is the like-for-like one and ms per step what a user waits.
 
     python experiments/benchmarks/contacts.py [--config configs/paper.toml] [--runs 5]
         [--set solver.rtol=1e-8 ...] [--json FILE]
@@ -42,13 +43,38 @@ def measure(cfg, runs: int) -> dict:
         jax.block_until_ready(compiled(cfg.initial, cfg.params))
         best.append(time.perf_counter() - t)
     ms = 1e3 * min(best)
+    evals = _per_evaluation(cfg, info)
     steps = int(np.sum(np.asarray(info.num_steps)))
     table = cfg.model.table
     return {"model": cfg.model.name, "stablehlo_lines": len(lowered.as_text().splitlines()),
             "trace_lower_s": round(t1 - t0, 2), "compile_s": round(t2 - t1, 2), "ms_per_step": round(ms, 2),
             "solver_steps": steps, "ms_per_solver_step": round(ms / max(steps, 1), 4),
             "visits": [table.names[int(m)] for m in np.asarray(info.modes) if m >= 0],
-            "status": STEP.names[int(info.status)]}
+            "status": STEP.names[int(info.status)], **evals}
+
+
+def _per_evaluation(cfg, info, n: int = 2000) -> dict:
+    """Microseconds per evaluation of the closed loop (``vector_field``) and of the
+    conditions (edges and failures) in the step's first mode at its entry state, each
+    from ``n`` dependent evaluations in one ``fori_loop`` (no dispatch counted); the
+    like-for-like cost of the two tables, apart from their transitions."""
+    import jax.numpy as jnp
+
+    table, p = cfg.model.table, cfg.params
+    d, t, x = info.modes[0], info.t_entry[0], info.x_entry[0]
+    memory, _ = table.enter(d, t, x, p)
+    out = {}
+    for name, f in (("vector_field_us", lambda y: table.vector_field(d, t, y, memory, p)),
+                    ("conditions_us", lambda y: jnp.sum(table.conditions(d, t, y, memory, p)[0]) * jnp.ones_like(y))):
+        loop = jax.jit(lambda y: jax.lax.fori_loop(0, n, lambda i, y_: y_ + 1e-300 * f(y_), y))
+        jax.block_until_ready(loop(x))
+        best = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            jax.block_until_ready(loop(x))
+            best.append(time.perf_counter() - t0)
+        out[name] = round(1e6 * min(best) / n, 2)
+    return out
 
 
 def main(argv=None):
@@ -67,7 +93,7 @@ def main(argv=None):
         print(json.dumps({"contacts": contacts, **rows[contacts]}), flush=True)
     a, b = rows["unilateral"], rows["paper"]
     ratio = {k: round(a[k] / b[k], 2) for k in ("stablehlo_lines", "trace_lower_s", "compile_s", "ms_per_step",
-                                                 "ms_per_solver_step") if b[k]}
+                                                 "ms_per_solver_step", "vector_field_us", "conditions_us") if b[k]}
     print(f"unilateral / paper: {json.dumps(ratio)}")
     out = {"config": args.config, "set": args.set, "rows": rows, "ratio": ratio, "python": sys.version.split()[0],
            "jax": jax.__version__}
