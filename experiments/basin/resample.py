@@ -47,7 +47,7 @@ def main(argv=None):
     r = run_batch(cfg.model, ref["states"][pick], cfg.params, cfg.solver, b.steps, z_star, b.tol,
                   chunk=b.chunk, batch=b.batch, stop_near=b.stop_near)
     names = list(ref["outcome_names"])
-    assert names == list(OUTCOMES), (names, OUTCOMES)
+    assert list(OUTCOMES[: len(names)]) == names, (names, OUTCOMES)  # new outcomes are appended
     same = r.outcome == ref["outcome"][pick]
     out = {
         "n": len(pick), "seed": a.seed, "with": a.extra, "wall_s": round(time.time() - t, 1),
