@@ -268,28 +268,29 @@ class ChainModes(Modes):
     def enter(self, d, t0, x0, p):
         return self._enter(*_traced(d, t0), x0, p)
 
-    @eqx.filter_jit
     def _enter(self, d, t0, x0, p):
-        # one evaluation of the mechanics for the memory and the entry conditions
+        memory, conditions, qdd = self._entry(d, t0, x0, p)
+        # every output of _entry read (a select between equal values, which XLA folds
+        # away), so that enter and arrive call one copy of it, not a pruned one each
+        return jnp.where(jnp.isfinite(jnp.sum(qdd)), memory, memory), conditions
+
+    @eqx.filter_jit
+    def _entry(self, d, t0, x0, p):
+        """``(memory, (edges, failures), qdd)`` at the entry ``(t0, x0)`` of mode
+        ``d``: one evaluation of the mechanics for all three."""
         dyn, u = self._terms(d, x0, p)
         f = dyn.Minvh - dyn.MinvB @ u
         parts = [jnp.asarray(t0, float)] + [v for s in self.corrections for v in _rebuilt(s, d).enter(dyn, u, f, p)]
         memory = jnp.stack(parts)
-        return memory, self.hooks[0](*self._loop(d, dyn, u, t0, memory, p), p)
+        loop = self._loop(d, dyn, u, t0, memory, p)
+        return memory, self.hooks[0](*loop, p), loop[2]
 
     def arrive(self, d, t0, x0, p):
         """``(edges, qdd)`` at the entry ``(t0, x0)`` of mode ``d``: its edges (as
         :meth:`enter`'s conditions) and its accelerations, from one closed loop (what a
-        transition asks of a candidate)."""
-        return self._arrive(*_traced(d, t0), x0, p)
-
-    @eqx.filter_jit
-    def _arrive(self, d, t0, x0, p):
-        dyn, u = self._terms(d, x0, p)
-        f = dyn.Minvh - dyn.MinvB @ u
-        parts = [jnp.asarray(t0, float)] + [v for s in self.corrections for v in _rebuilt(s, d).enter(dyn, u, f, p)]
-        loop = self._loop(d, dyn, u, t0, jnp.stack(parts), p)
-        return self.hooks[0](*loop, p)[0], loop[2]
+        transition asks of a candidate; the same program as :meth:`enter`'s)."""
+        memory, (g, f), qdd = self._entry(*_traced(d, t0), x0, p)
+        return jnp.where(jnp.isfinite(jnp.sum(memory) + jnp.sum(f)), g, g), qdd
 
     def vector_field(self, d, t, x, memory, p):
         return jnp.concatenate([x[x.shape[0] // 2:], self._closed_loop(*_traced(d, t), x, memory, p)[2]])
