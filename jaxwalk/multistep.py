@@ -1,0 +1,219 @@
+"""Linear multistep solvers written to diffrax's solver API.
+
+diffrax ships Runge--Kutta methods, whose every step costs ``stages`` evaluations
+of the vector field (six for :class:`diffrax.Tsit5`, first-same-as-last). A linear
+multistep method reuses the vector field's values at the previous steps instead:
+:class:`Adams` costs two evaluations per step at any order. Its history lives in
+``solver_state`` as fixed-shape arrays with a count of valid entries (the pattern
+of :class:`diffrax.LeapfrogMidpoint`), so that it works under ``jax.vmap`` with lanes
+whose histories differ, and diffrax keeps it unchanged across a rejected step.
+
+Nothing here depends on the rest of jaxwalk: the module could go upstream as is.
+"""
+
+from collections.abc import Callable
+from typing import ClassVar
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.lax as lax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+from jaxtyping import Array, ArrayLike, PyTree
+
+__all__ = ["Adams", "AdamsInterpolation", "integration_weights"]
+
+
+def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Array:
+    r"""Quadrature weights of the polynomial interpolating at the first ``count`` nodes.
+
+    Finds ``w`` with $\int_0^\sigma p(s)\,ds = \sum_j w_j\,p(\tau_j)$ for every
+    polynomial $p$ of degree below ``count``, by one small linear solve with the
+    (transposed) Vandermonde matrix of the valid nodes. The nodes past ``count`` get
+    weight zero (their values may be anything finite), so that the number of valid
+    nodes may be traced and differ between the lanes of a ``vmap``.
+
+    **Arguments:**
+
+    - `nodes`: shape `(N,)`, the interpolation nodes $\tau_j$ in units of the step
+        (the step being $[0, 1]$); the first `count` must be distinct.
+    - `count`: integer scalar in `[1, N]`, the number of valid nodes.
+    - `sigma`: scalar, the upper limit of the integral.
+
+    **Returns:**
+
+    The weights, shape `(N,)`, zero past `count`.
+    """
+    n = nodes.shape[0]
+    i = jnp.arange(n)
+    valid = i < count
+    both = valid[:, None] & valid[None, :]
+    pad = (i[:, None] == i[None, :]) & ~valid[:, None]  # identity rows past count: w_j = 0
+    matrix = jnp.where(both, nodes[None, :] ** i[:, None], jnp.where(pad, 1.0, 0.0))
+    rhs = jnp.where(valid, sigma ** (i + 1) / (i + 1), 0.0)
+    return jnp.linalg.solve(matrix, rhs)
+
+
+def _combine(weights: Array, ks: PyTree[Array]) -> PyTree[Array]:
+    """``sum_j weights[j] * ks[j]`` over the leading axis of every leaf."""
+    return jtu.tree_map(
+        lambda k: jnp.tensordot(weights.astype(k.dtype), k, axes=1, precision=lax.Precision.HIGHEST),
+        ks,
+    )
+
+
+def _safe_step(t0, t1):
+    """``t1 - t0``, but one where it is zero (a lane of a batch that is done runs
+    its steps over an empty interval; its results are discarded)."""
+    h = t1 - t0
+    return jnp.where(h == 0, jnp.ones_like(h), h)
+
+
+class AdamsInterpolation(dfx.AbstractLocalInterpolation):
+    r"""Dense output of an :class:`Adams` step: the corrector's own polynomial,
+
+    $y(t) = y_0 + \int_{t_0}^{t} P(s)\,ds$, with $P$ interpolating the vector field at
+    the corrector's nodes (the step's end, then the history), so that it is exactly
+    the step's solution at `t1` and of the method's order inside the step.
+
+    **Arguments:**
+
+    - `t0`, `t1`: the step.
+    - `y0`: the solution at `t0`.
+    - `nodes`: shape `(N,)`, the corrector's nodes in units of the step, `(t_j - t0) / (t1 - t0)`.
+    - `ks`: PyTree of shape `(N, *y.shape)`: the vector field at each node times the
+        step's control (for an ODE, `(t1 - t0) * f_j`).
+    - `count`: integer scalar, the number of valid nodes.
+    """
+
+    t0: ArrayLike
+    t1: ArrayLike
+    y0: PyTree[Array]
+    nodes: Array
+    ks: PyTree[Array]
+    count: Array
+
+    def evaluate(self, t0: ArrayLike, t1: ArrayLike | None = None, left: bool = True) -> PyTree[Array]:
+        del left
+        if t1 is not None:
+            return jtu.tree_map(lambda a, b: a - b, self.evaluate(t1), self.evaluate(t0))
+        sigma = (t0 - self.t0) / _safe_step(self.t0, self.t1)
+        w = integration_weights(self.nodes, self.count, sigma)
+        return jtu.tree_map(lambda y, d: y + d, self.y0, _combine(w, self.ks))
+
+
+class Adams(dfx.AbstractAdaptiveSolver):
+    r"""Variable-step Adams--Bashforth--Moulton method in PECE form.
+
+    Each step predicts with the Adams--Bashforth formula on the last $k$ values of
+    the vector field (order $k$), evaluates there, corrects with the Adams--Moulton
+    formula on those $k$ values and the new one (order $k + 1$: local extrapolation),
+    and evaluates at the corrected value; that last evaluation starts the next step
+    (first-same-as-last), so a step costs **two** evaluations of the vector field.
+    The coefficients, for any spacing of the history, are the integrals of the
+    polynomial interpolating the history (:func:`integration_weights`). The error
+    estimate is the difference of corrector and predictor: the local error of the
+    order-$k$ predictor, as an embedded Runge--Kutta pair estimates that of its
+    lower-order member.
+
+    The order ramps up from 2 (Euler predicting, the trapezoidal rule correcting)
+    by one per accepted step until `order`: at the start of every `diffeqsolve`,
+    and after every jump (`made_jump`). A rejected step leaves the history as it
+    was (diffrax keeps the previous `solver_state`).
+
+    `solver_state` is `(ts, fs, count)`: `ts` shape `(k,)` the times of the history
+    (newest first, `ts[0]` the current time), `fs` a PyTree of shape `(k, *y.shape)`
+    the vector field there, `count` the number of valid entries; with $k$ = `order - 1`.
+
+    Dense output (for `SaveAt(ts=...)`, `SaveAt(dense=True)` and events' root finds)
+    is the corrector's polynomial (:class:`AdamsInterpolation`), of the method's order.
+
+    Meant for non-stiff problems whose vector field is expensive; a stiff one wants an
+    implicit method (e.g. [`diffrax.Kvaerno5`][]). Step-size ratios are best kept
+    moderate (e.g. `diffrax.PIDController(factormax=2.0)`).
+
+    ??? cite "Reference"
+
+        ```bibtex
+        @book{hairer1993solving,
+            title={Solving Ordinary Differential Equations I: Nonstiff Problems},
+            author={Hairer, E. and N{\o}rsett, S. P. and Wanner, G.},
+            edition={2},
+            year={1993},
+            publisher={Springer},
+            note={Section III.5, variable step size multistep methods},
+        }
+        ```
+    """
+
+    term_structure: ClassVar = dfx.AbstractTerm
+    interpolation_cls: ClassVar[Callable[..., AdamsInterpolation]] = AdamsInterpolation
+
+    max_order: int = eqx.field(static=True)
+
+    def __init__(self, order: int = 5):
+        if not isinstance(order, int) or not 2 <= order <= 7:
+            raise ValueError(f"Adams: order must be an integer in [2, 7], got {order!r}")
+        self.max_order = order
+
+    def order(self, terms):
+        return self.max_order
+
+    @property
+    def history(self) -> int:
+        """The number of past vector-field values kept, `order - 1`."""
+        return self.max_order - 1
+
+    def init(self, terms, t0, t1, y0, args):
+        del t1
+        f0 = terms.vf(t0, y0, args)
+        return self._start(t0, f0)
+
+    def _start(self, t0, f0):
+        k = self.history
+        ts = jnp.full((k,), t0, dtype=jnp.result_type(t0, float))
+        fs = jtu.tree_map(lambda f: jnp.broadcast_to(f, (k,) + jnp.shape(f)), f0)
+        return ts, fs, jnp.asarray(1, dtype=jnp.int32)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        ts, fs, count = solver_state
+        if made_jump is not False:
+            ts, fs, count = lax.cond(
+                made_jump,
+                lambda: self._start(t0, terms.vf(t0, y0, args)),
+                lambda: (jnp.asarray(ts), fs, jnp.asarray(count)),
+            )
+        h = _safe_step(t0, t1)
+        control = terms.contr(t0, t1)
+        scale = jax.vmap(lambda f: terms.prod(f, control))
+        tau = (ts - t0) / h  # (k,) nodes of the history in units of the step; tau[0] = 0
+        ks = scale(fs)
+
+        # P: Adams-Bashforth on the history
+        y_pred = jtu.tree_map(lambda y, d: y + d, y0, _combine(integration_weights(tau, count, 1.0), ks))
+        # E
+        f_pred = terms.vf(t1, y_pred, args)
+        # C: Adams-Moulton on the step's end and the history
+        nodes = jnp.concatenate([jnp.ones((1,), tau.dtype), tau])
+        ks_c = jtu.tree_map(lambda a, b: jnp.concatenate([a, b]), scale(jtu.tree_map(lambda f: f[None], f_pred)), ks)
+        y1 = jtu.tree_map(lambda y, d: y + d, y0, _combine(integration_weights(nodes, count + 1, 1.0), ks_c))
+        # E: the next step's first value
+        f1 = terms.vf(t1, y1, args)
+
+        y_error = jtu.tree_map(lambda a, b: a - b, y1, y_pred)
+        dense_info = dict(y0=y0, nodes=nodes, ks=ks_c, count=count + 1)
+        ts1 = jnp.concatenate([jnp.asarray(t1, ts.dtype)[None], ts[:-1]])
+        fs1 = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b[:-1]]), f1, fs)
+        state = (ts1, fs1, jnp.minimum(count + 1, self.history))
+        return y1, y_error, dense_info, state, dfx.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+
+Adams.__init__.__doc__ = """**Arguments:**
+
+- `order`: the method's order (that of its corrector), an integer in `[2, 7]`; it
+    keeps `order - 1` past values of the vector field.
+"""
