@@ -29,10 +29,12 @@ def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Arr
     r"""Quadrature weights of the polynomial interpolating at the first ``count`` nodes.
 
     Finds ``w`` with $\int_0^\sigma p(s)\,ds = \sum_j w_j\,p(\tau_j)$ for every
-    polynomial $p$ of degree below ``count``, by one small linear solve with the
-    (transposed) Vandermonde matrix of the valid nodes. The nodes past ``count`` get
-    weight zero (their values may be anything finite), so that the number of valid
-    nodes may be traced and differ between the lanes of a ``vmap``.
+    polynomial $p$ of degree below ``count``: $w_j$ is the integral of the $j$-th
+    Lagrange basis polynomial of the valid nodes, built factor by factor in the
+    monomial basis (elementwise operations only: no linear solve, which on a CPU is a
+    library call per step, and one per lane under ``vmap``). The nodes past ``count``
+    get weight zero (their values may be anything finite), so that the number of
+    valid nodes may be traced and differ between the lanes of a ``vmap``.
 
     **Arguments:**
 
@@ -46,13 +48,19 @@ def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Arr
     The weights, shape `(N,)`, zero past `count`.
     """
     n = nodes.shape[0]
-    i = jnp.arange(n)
-    valid = i < count
-    both = valid[:, None] & valid[None, :]
-    pad = (i[:, None] == i[None, :]) & ~valid[:, None]  # identity rows past count: w_j = 0
-    matrix = jnp.where(both, nodes[None, :] ** i[:, None], jnp.where(pad, 1.0, 0.0))
-    rhs = jnp.where(valid, sigma ** (i + 1) / (i + 1), 0.0)
-    return jnp.linalg.solve(matrix, rhs)
+    j = jnp.arange(n)
+    valid = j < count
+    nodes = jnp.where(valid, nodes, 0.0)
+    # coef[j, i]: the coefficient of s^i in prod_{m != j, m valid} (s - nodes[m])
+    coef = jnp.zeros((n, n), nodes.dtype).at[:, 0].set(1.0)
+    denom = jnp.ones((n,), nodes.dtype)
+    for m in range(n):
+        use = valid[m] & (j != m)
+        times_s = jnp.concatenate([jnp.zeros((n, 1), nodes.dtype), coef[:, :-1]], axis=1)
+        coef = jnp.where(use[:, None], times_s - nodes[m] * coef, coef)
+        denom = jnp.where(use, denom * (nodes - nodes[m]), denom)
+    powers = jnp.asarray(sigma, nodes.dtype) ** (j + 1) / (j + 1)  # int_0^sigma s^i ds
+    return jnp.where(valid, (coef @ powers) / denom, 0.0)
 
 
 def _combine(weights: Array, ks: PyTree[Array]) -> PyTree[Array]:

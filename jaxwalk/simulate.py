@@ -21,6 +21,7 @@ from jaxtyping import Array
 
 from .executables import program
 from .hybrid.graph import HybridModel
+from .multistep import Adams
 from .status import CODE, OK
 
 METHODS = {
@@ -28,6 +29,7 @@ METHODS = {
     "dopri5": dfx.Dopri5,
     "dopri8": dfx.Dopri8,
     "kvaerno5": dfx.Kvaerno5,
+    "adams": Adams,  # jaxwalk.multistep: two evaluations per step
 }
 ADJOINTS = {
     "forward": dfx.ForwardMode,  # jvp / jacfwd

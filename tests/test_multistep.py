@@ -1,0 +1,189 @@
+"""The Adams PECE solver (jaxwalk.multistep), tested as diffrax tests its solvers:
+convergence order, exactness on polynomials, vmap, forward-mode derivatives,
+events, its cost in evaluations, and one step map of the compass."""
+
+import diffrax as dfx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+import pytest
+
+import jaxwalk as jw
+from jaxwalk import models
+from jaxwalk.multistep import Adams, integration_weights
+
+A = jnp.array([[-0.1, 1.0], [-1.0, -0.1]])  # a damped rotation: y(t) = expm(A t) y0
+Y0 = jnp.array([1.0, 0.5])
+LINEAR = dfx.ODETerm(lambda t, y, args: A @ y)
+
+
+def exact(t):
+    return jax.scipy.linalg.expm(A * t) @ Y0
+
+
+def seeded(solver, f, y, t0, dts):
+    """A full history for ``solver``: the exact ``f(t, y(t))`` at ``t0`` and the past
+    times ``t0 - cumsum(dts)`` (as if it had run with those steps)."""
+    ts = t0 - jnp.concatenate([jnp.zeros(1), jnp.cumsum(jnp.asarray(dts, float))])[: solver.history]
+    fs = jnp.stack([f(t, y(t)) for t in ts])
+    return ts, fs, jnp.asarray(solver.history, jnp.int32)
+
+
+@pytest.mark.parametrize("order", [3, 5])
+def test_constant_steps_converge_at_the_methods_order(order):
+    """With a full (exact) history, halving a constant step divides the global
+    error by 2^order."""
+    solver = Adams(order)
+
+    @jax.jit
+    def error(dt):
+        state = seeded(solver, lambda t, y: A @ y, exact, 0.0, [dt] * solver.history)
+        sol = dfx.diffeqsolve(LINEAR, solver, 0.0, 4.0, dt, Y0, solver_state=state,
+                              stepsize_controller=dfx.ConstantStepSize(), max_steps=1000)
+        return jnp.max(jnp.abs(sol.ys[-1] - exact(4.0)))
+
+    errors = [float(error(4.0 / n)) for n in (20, 40, 80)]
+    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(np.abs(rates - order) < 0.35), (errors, rates)
+
+
+def test_error_is_proportional_to_the_tolerance_with_a_pid_controller():
+    """From a cold start (the order ramping up from 2): the error at t = 10 follows
+    rtol over six decades, and the steps grow as rtol^(-1/order)."""
+    out = {}
+    for rtol in (1e-6, 1e-8, 1e-10, 1e-12):
+        sol = dfx.diffeqsolve(LINEAR, Adams(), 0.0, 10.0, None, Y0, max_steps=100_000,
+                              stepsize_controller=dfx.PIDController(rtol=rtol, atol=rtol / 100))
+        out[rtol] = (float(jnp.max(jnp.abs(sol.ys[-1] - exact(10.0)))), int(sol.stats["num_accepted_steps"]))
+    errs = np.array([e for e, _ in out.values()])
+    ratio = errs / np.array(list(out))
+    assert np.all(ratio < 10) and ratio.max() / ratio.min() < 10, out
+    steps = np.array([s for _, s in out.values()])
+    growth = steps[1:] / steps[:-1]  # per factor 100 of rtol: 100^(1/5) = 2.5
+    assert np.all((growth > 1.8) & (growth < 3.5)), out
+
+
+@pytest.mark.parametrize("order", [2, 4, 6])
+def test_exact_for_polynomials_up_to_the_order_with_uneven_steps(order):
+    """y' = p(t) of degree order - 1 (y of degree order) is integrated exactly, over
+    uneven steps from an uneven history, and so is the dense output between them."""
+    rng = np.random.default_rng(order)
+    coeffs = jnp.asarray(rng.normal(size=order))  # p, highest degree first
+    p = lambda t: jnp.polyval(coeffs, t)
+    y = lambda t: jnp.atleast_1d(jnp.polyval(jnp.polyint(coeffs), t))
+    term = dfx.ODETerm(lambda t, y_, args: jnp.atleast_1d(p(t)))
+    solver = Adams(order)
+    ts = jnp.asarray(np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 0.3, 12))]))
+    state = seeded(solver, lambda t, y_: jnp.atleast_1d(p(t)), y, 0.0, rng.uniform(0.05, 0.3, 6))
+    mid = 0.5 * (ts[1:] + ts[:-1])
+    sol = dfx.diffeqsolve(term, solver, ts[0], ts[-1], None, y(0.0), solver_state=state,
+                          stepsize_controller=dfx.StepTo(ts), saveat=dfx.SaveAt(ts=jnp.sort(jnp.concatenate([ts, mid]))))
+    want = jnp.stack([y(t) for t in sol.ts])
+    np.testing.assert_allclose(sol.ys, want, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(want))))
+
+
+def test_integration_weights_ignore_the_nodes_past_the_count():
+    nodes = jnp.array([1.0, 0.0, -0.7, -1.9, 123.0, np.nan])
+    w = integration_weights(nodes, 4, 1.0)
+    assert bool(jnp.all(w[4:] == 0))
+    for degree in range(4):  # exact for cubics on the four valid nodes
+        np.testing.assert_allclose(w @ jnp.nan_to_num(nodes) ** degree, 1 / (degree + 1), atol=1e-14)
+
+
+def test_two_evaluations_per_step():
+    """The vector field, counted: 1 at init, then 2 per step, accepted or rejected
+    (diffrax's first step size is 0.01 here: it evaluates the field only for an
+    unwrapped ODETerm)."""
+    calls = []
+
+    def f(t, y, args):
+        jax.debug.callback(lambda: calls.append(1))
+        return A @ y
+
+    sol = dfx.diffeqsolve(dfx.ODETerm(f), Adams(), 0.0, 10.0, None, Y0,
+                          stepsize_controller=dfx.PIDController(rtol=1e-8, atol=1e-10))
+    jax.effects_barrier()
+    assert len(calls) == 1 + 2 * int(sol.stats["num_steps"]), (len(calls), sol.stats)
+
+
+def test_a_jump_restarts_the_history():
+    """``made_jump`` at t0 discards the history passed in: the solve is a cold start's.
+    (An array: diffrax 0.7.2 holds a Python ``True`` static, and then, under a
+    controller that accepts every step statically, passes it to every step.)"""
+    solver = Adams()
+    kw = dict(stepsize_controller=dfx.ConstantStepSize())
+    cold = dfx.diffeqsolve(LINEAR, solver, 0.0, 3.0, 0.1, Y0, **kw)
+    junk = (jnp.linspace(0.0, -1.0, solver.history), jnp.full((solver.history, 2), 7.0), jnp.asarray(solver.history, jnp.int32))
+    jumped = dfx.diffeqsolve(LINEAR, solver, 0.0, 3.0, 0.1, Y0, solver_state=junk, made_jump=jnp.asarray(True), **kw)
+    wrong = dfx.diffeqsolve(LINEAR, solver, 0.0, 3.0, 0.1, Y0, solver_state=junk, made_jump=False, **kw)
+    np.testing.assert_allclose(jumped.ys, cold.ys, rtol=0, atol=1e-15)
+    assert float(jnp.max(jnp.abs(wrong.ys - cold.ys))) > 1e-3
+
+
+def test_vmap_over_lanes_of_different_step_counts_equals_each_lane_alone():
+    def solve(y0, t1):
+        sol = dfx.diffeqsolve(LINEAR, Adams(), 0.0, t1, None, y0, saveat=dfx.SaveAt(t1=True),
+                              stepsize_controller=dfx.PIDController(rtol=1e-9, atol=1e-11))
+        return sol.ys[-1], sol.stats["num_steps"]
+
+    y0s = jnp.array([[1.0, 0.5], [0.0, 2.0], [-3.0, 1.0]])
+    t1s = jnp.array([1.0, 6.0, 13.0])
+    batched, bsteps = jax.jit(jax.vmap(solve))(y0s, t1s)
+    single = [jax.jit(solve)(y, t) for y, t in zip(y0s, t1s)]
+    assert len(set(np.asarray(bsteps).tolist())) == 3
+    for i, (y, n) in enumerate(single):
+        assert int(n) == int(bsteps[i])
+        np.testing.assert_allclose(batched[i], y, rtol=1e-13, atol=1e-14)
+
+
+def test_jacfwd_through_diffeqsolve_matches_finite_differences():
+    """A pendulum; forward-mode through the adaptive solve against fourth-order
+    central differences of solves at rtol 1e-12."""
+    term = dfx.ODETerm(lambda t, y, args: jnp.stack([y[1], -args * jnp.sin(y[0])]))
+
+    @jax.jit
+    def final(y0, g):
+        sol = dfx.diffeqsolve(term, Adams(), 0.0, 5.0, None, y0, g, adjoint=dfx.ForwardMode(),
+                              stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-13))
+        return sol.ys[-1]
+
+    y0, g = jnp.array([1.0, 0.2]), 2.0
+    jac = jax.jacfwd(final, argnums=(0, 1))(y0, g)
+    h = 1e-4
+
+    def fd(fn):
+        return (-fn(2 * h) + 8 * fn(h) - 8 * fn(-h) + fn(-2 * h)) / (12 * h)
+
+    cols = [fd(lambda e, i=i: final(y0.at[i].add(e), g)) for i in range(2)]
+    np.testing.assert_allclose(jac[0], jnp.stack(cols, axis=1), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(jac[1], fd(lambda e: final(y0, g + e)), rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("solver", [Adams(), dfx.Tsit5()], ids=["adams", "tsit5"])
+def test_event_time_from_the_dense_output(solver):
+    """x(t) = cos t crossing -0.5 downwards, at 2 pi / 3: found by bisection on the
+    dense output inside the step that brackets it, within 1e-12 of the true time at
+    rtol 1e-12 (tsit5, diffrax's own interpolation, as a yardstick)."""
+    term = dfx.ODETerm(lambda t, y, args: jnp.stack([y[1], -y[0]]))
+    event = dfx.Event(lambda t, y, args, **kw: y[0] + 0.5,
+                      root_finder=optx.Bisection(rtol=1e-15, atol=1e-15), direction=False)
+    sol = dfx.diffeqsolve(term, solver, 0.0, 10.0, None, jnp.array([1.0, 0.0]), event=event,
+                          stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-14))
+    assert sol.result == dfx.RESULTS.event_occurred
+    err = abs(float(sol.ts[-1]) - 2 * np.pi / 3)
+    assert err < 1e-12, err
+    np.testing.assert_allclose(sol.ys[-1], [-0.5, -np.sqrt(3) / 2], atol=2e-12)
+
+
+def test_compass_step_map_with_adams_is_close_to_tsit5():
+    m = models.get("compass")
+    p = m.Params()
+    z = jnp.array([m.GUESS[c] for c in m.MODEL.section.coordinates])
+    out = {}
+    for method in ("tsit5", "adams"):
+        solver = jw.Solver(method=method, rtol=1e-10, atol=1e-12)
+        z1, info = jax.jit(lambda z: jw.step(m.MODEL, z, p, solver))(z)
+        assert int(info.status) == 0, method
+        out[method] = (z1, int(jnp.sum(info.num_steps)))
+    assert float(jnp.max(jnp.abs(out["adams"][0] - out["tsit5"][0]))) < 1e-8, out
