@@ -27,14 +27,15 @@ def seeded(solver, f, y, t0, dts):
     times ``t0 - cumsum(dts)`` (as if it had run with those steps)."""
     ts = t0 - jnp.concatenate([jnp.zeros(1), jnp.cumsum(jnp.asarray(dts, float))])[: solver.history]
     fs = jnp.stack([f(t, y(t)) for t in ts])
-    return ts, fs, jnp.asarray(solver.history, jnp.int32)
+    full = jnp.asarray(solver.history, jnp.int32)
+    return ts, fs, full, full  # every value valid, the order the highest
 
 
 @pytest.mark.parametrize("order", [3, 5])
 def test_constant_steps_converge_at_the_methods_order(order):
     """With a full (exact) history, halving a constant step divides the global
-    error by 2^order."""
-    solver = Adams(order)
+    error by 2^order (the order held: variable_order off)."""
+    solver = Adams(order, variable_order=False)
 
     @jax.jit
     def error(dt):
@@ -67,13 +68,14 @@ def test_error_is_proportional_to_the_tolerance_with_a_pid_controller():
 @pytest.mark.parametrize("order", [2, 4, 6])
 def test_exact_for_polynomials_up_to_the_order_with_uneven_steps(order):
     """y' = p(t) of degree order - 1 (y of degree order) is integrated exactly, over
-    uneven steps from an uneven history, and so is the dense output between them."""
+    uneven steps from an uneven history, and so is the dense output between them
+    (the order held: variable_order off)."""
     rng = np.random.default_rng(order)
     coeffs = jnp.asarray(rng.normal(size=order))  # p, highest degree first
     p = lambda t: jnp.polyval(coeffs, t)
     y = lambda t: jnp.atleast_1d(jnp.polyval(jnp.polyint(coeffs), t))
     term = dfx.ODETerm(lambda t, y_, args: jnp.atleast_1d(p(t)))
-    solver = Adams(order)
+    solver = Adams(order, variable_order=False)
     ts = jnp.asarray(np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 0.3, 12))]))
     state = seeded(solver, lambda t, y_: jnp.atleast_1d(p(t)), y, 0.0, rng.uniform(0.05, 0.3, 6))
     mid = 0.5 * (ts[1:] + ts[:-1])
@@ -114,7 +116,8 @@ def test_a_jump_restarts_the_history():
     solver = Adams()
     kw = dict(stepsize_controller=dfx.ConstantStepSize())
     cold = dfx.diffeqsolve(LINEAR, solver, 0.0, 3.0, 0.1, Y0, **kw)
-    junk = (jnp.linspace(0.0, -1.0, solver.history), jnp.full((solver.history, 2), 7.0), jnp.asarray(solver.history, jnp.int32))
+    junk = (jnp.linspace(0.0, -1.0, solver.history), jnp.full((solver.history, 2), 7.0),
+            jnp.asarray(solver.history, jnp.int32), jnp.asarray(solver.history, jnp.int32))
     jumped = dfx.diffeqsolve(LINEAR, solver, 0.0, 3.0, 0.1, Y0, solver_state=junk, made_jump=jnp.asarray(True), **kw)
     wrong = dfx.diffeqsolve(LINEAR, solver, 0.0, 3.0, 0.1, Y0, solver_state=junk, made_jump=False, **kw)
     np.testing.assert_allclose(jumped.ys, cold.ys, rtol=0, atol=1e-15)
@@ -187,3 +190,16 @@ def test_compass_step_map_with_adams_is_close_to_tsit5():
         assert int(info.status) == 0, method
         out[method] = (z1, int(jnp.sum(info.num_steps)))
     assert float(jnp.max(jnp.abs(out["adams"][0] - out["tsit5"][0]))) < 1e-8, out
+
+
+def test_variable_order_takes_longer_steps_where_stability_limits_them():
+    """y' = -5e4 (y - cos t): the step is held by the stability region, which is
+    larger at lower orders; with variable_order the order drops and the steps grow."""
+    term = dfx.ODETerm(lambda t, y, args: -5e4 * (y - jnp.cos(t)))
+    steps = {}
+    for variable in (False, True):
+        sol = dfx.diffeqsolve(term, Adams(6, variable_order=variable), 0.0, 0.02, None, jnp.array([1.0]),
+                              stepsize_controller=dfx.PIDController(rtol=1e-8, atol=1e-10), max_steps=10_000)
+        steps[variable] = int(sol.stats["num_steps"])
+        np.testing.assert_allclose(sol.ys[-1], jnp.cos(0.02), atol=1e-6)  # y ~ cos t + sin t / 5e4
+    assert steps[True] < 0.75 * steps[False], steps

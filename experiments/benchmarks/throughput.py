@@ -187,6 +187,8 @@ def jax_throughput(model, p, solver, zs, repeats: int = 3, chunk: int | None = N
         "statuses": {STATUSES[c]: int((status == c).sum()) for c in np.unique(status)},
         "solver_steps_mean": float(steps.mean()),
         "solver_steps_max": int(steps.max()),
+        "evaluations_mean": (None if EVALS_PER_STEP.get(solver.method) is None else
+                             float(np.mean([evaluations(solver.method, v) for v in np.asarray(info.num_steps)]))),
         "xla_memory": mem,
         "maxrss_mb": maxrss_mb(),
         "_z1": np.asarray(z1),
@@ -421,10 +423,26 @@ def jacobian_cost(model, p, solver, z, zs=None) -> dict:
 # ---------------------------------------------------------------- (f) solvers
 
 
-def solver_comparison(model, p, zs, runs, refs) -> dict:
+# Vector-field evaluations per solver step, accepted or rejected (counted on a small
+# ODE with a host callback in the field, tests/test_multistep.py for adams); every
+# diffeqsolve adds one at its start (FSAL or the history's first value), a visit that
+# does not happen (t1 = t0) included. Implicit kvaerno5: Newton iterations vary.
+EVALS_PER_STEP = {"tsit5": 6, "dopri5": 6, "dopri8": 13, "adams": 2, "kvaerno5": None}
+
+
+def evaluations(method: str, visit_steps) -> int | None:
+    """Vector-field evaluations of one step map from its visits' solver steps ``(T,)``."""
+    per = EVALS_PER_STEP.get(method)
+    return None if per is None else int(len(visit_steps) + per * np.sum(visit_steps))
+
+
+def solver_comparison(model, p, zs, runs, refs, repeats: int = 5) -> dict:
     """Error of ``P(z)`` (inf-norm over ``zs``) against the first reference, and
-    the median time of one single-state step map, for each ``(method, rtol)`` of
-    ``runs`` (atol = rtol / 100); ``refs`` are ``(method, rtol, atol)``."""
+    the median over ``zs`` of the best of ``repeats`` times of one single-state step
+    map, for each ``(method, rtol)`` of ``runs`` (atol = rtol / 100); ``refs`` are
+    ``(method, rtol, atol)``. Each run also has the flat keys ``method``, ``rtol``,
+    ``error``, ``ms_per_step``, ``steps`` (solver steps, accepted and rejected, of one
+    step map, mean over ``zs``) and ``evaluations`` (of the vector field, the same)."""
     methods = list(dict.fromkeys(m for m, _ in runs))
 
     def run(solver):
@@ -432,18 +450,22 @@ def solver_comparison(model, p, zs, runs, refs) -> dict:
         t = time.perf_counter()
         c = f.lower(zs[0]).compile()
         tc = time.perf_counter() - t
-        outs, times, steps, status = [], [], [], []
+        outs, times, steps, evals, status = [], [], [], [], []
         for z in zs:
-            for _ in range(2):  # the second call is the one timed
+            dt = np.inf
+            for _ in range(1 + repeats):  # the first call warms up; the best of the others is timed
                 s = time.perf_counter()
                 z1, info = jax.block_until_ready(c(z))
-                dt = time.perf_counter() - s
+                dt = min(dt, time.perf_counter() - s) if _ else dt
             outs.append(np.asarray(z1))
             times.append(dt)
-            steps.append(int(np.asarray(info.num_steps).sum()))
+            visit_steps = np.asarray(info.num_steps)
+            steps.append(int(visit_steps.sum()))
+            evals.append(evaluations(solver.method, visit_steps))
             status.append(int(info.status))
         return np.array(outs), {"compile_s": tc, "time_s": float(np.median(times)),
                                 "solver_steps": float(np.mean(steps)),
+                                "evaluations": None if None in evals else float(np.mean(evals)),
                                 "statuses": [STATUSES[s] for s in status]}
 
     res = {"references": {}, "runs": []}
@@ -463,10 +485,12 @@ def solver_comparison(model, p, zs, runs, refs) -> dict:
         # ran into, say) has no error to speak of: inf
         same = r["statuses"] == ref_status
         r.update(method=method, rtol=rtol, atol=rtol / 100,
-                 error=float(np.max(np.abs(z1 - ref_z))) if same else float("inf"))
+                 error=float(np.max(np.abs(z1 - ref_z))) if same else float("inf"),
+                 ms_per_step=r["time_s"] * 1e3, steps=r["solver_steps"])
         res["runs"].append(r)
+        ev = "-" if r["evaluations"] is None else f"{r['evaluations']:.0f}"
         log(f"    {method:8s} rtol {rtol:.0e}: error {r['error']:.2e}, {r['time_s'] * 1e3:9.2f} ms/step, "
-            f"{r['solver_steps']:8.0f} solver steps, compile {r['compile_s']:.1f} s"
+            f"{r['solver_steps']:8.0f} solver steps, {ev:>6s} evaluations, compile {r['compile_s']:.1f} s"
             + ("" if same else f"  (ends {r['statuses']}, reference {ref_status})"))
     # equal accuracy: the cheapest run of each method whose error is below each target
     res["equal_accuracy"] = {}
@@ -563,20 +587,28 @@ def run_throughput(label, model, p, solver, z, ns, scale, n_scipy, results, chun
     return ratios[n_big]
 
 
-def batch_only(path: Path, ns, scale: float) -> dict:
+def batch_only(path: Path, ns, scale: float, runs=None) -> dict:
     """``--batch CONFIG``: that config's batched step map alone (its model, params,
     solver and ``[initial]``, e.g. ``configs/basin_paper.toml``, the basin's biped at
     rtol 1e-8) at each N, states ``z* + scale N(0, 1)``: ms per lane-step (one step map
-    of one state), no SciPy. Returns ``{N: jax_throughput's numbers}``."""
+    of one state), no SciPy. ``runs``: ``(method, rtol)`` pairs to run instead of the
+    config's solver (atol = rtol / 100). Returns ``{N: jax_throughput's numbers}``, or
+    ``{"METHOD@RTOL": {N: ...}}`` with ``runs``."""
     cfg = config.load(path)
-    model, p, solver, z = cfg.model, cfg.params, cfg.solver, cfg.initial
-    log(f"\n== {path}: batched JAX step map, jit(vmap(step)), {solver.method} rtol {solver.rtol:g} "
-        f"atol {solver.atol:g}, states z* + {scale:g} N(0, 1)")
+    model, p, z = cfg.model, cfg.params, cfg.initial
+    solvers = ([cfg.solver] if not runs else
+               [cfg.solver.replace(method=m, rtol=r, atol=r / 100) for m, r in runs])
     out = {}
-    for n in ns:
-        out[n] = r = jax_throughput(model, p, solver, perturbed(z, n, scale), repeats=3 if n <= 100 else 1)
-        log(_jax_line(f"N = {n:6d}", r) + f"; {1e3 / r['steps_per_s']:.2f} ms per lane-step")
-    return out
+    for solver in solvers:
+        log(f"\n== {path}: batched JAX step map, jit(vmap(step)), {solver.method} rtol {solver.rtol:g} "
+            f"atol {solver.atol:g}, states z* + {scale:g} N(0, 1)")
+        rows = {}
+        for n in ns:
+            rows[n] = r = jax_throughput(model, p, solver, perturbed(z, n, scale), repeats=3 if n <= 100 else 1)
+            r["ms_per_lane_step"] = 1e3 / r["steps_per_s"]
+            log(_jax_line(f"N = {n:6d}", r) + f"; {r['ms_per_lane_step']:.2f} ms per lane-step")
+        out[f"{solver.method}@{solver.rtol:g}"] = rows
+    return out if runs else out.popitem()[1]
 
 
 def solvers_only(path: Path, runs, scale: float) -> dict:
@@ -624,17 +656,21 @@ def main(argv=None):
                     help="only CONFIG's batched step map at --batch-ns (its solver, params, [initial]): "
                          "ms per lane-step, e.g. configs/basin_paper.toml")
     ap.add_argument("--batch-ns", type=int, nargs="+", default=[1, 100, 1000])
+    ap.add_argument("--batch-runs", type=_run, nargs="+", metavar="METHOD:RTOL", default=None,
+                    help="--batch with these solvers (atol = rtol / 100) instead of the config's")
     ap.add_argument("--batch-scale", type=float, default=1e-3, help="perturbation size of --batch and --solvers")
     ap.add_argument("--solvers", type=Path, metavar="CONFIG",
                     help="only (f), the solvers at equal accuracy, on CONFIG's gait (--solver-runs)")
-    ap.add_argument("--solver-runs", type=_run, nargs="+", metavar="METHOD:RTOL",
+    ap.add_argument("--solver-runs", "--methods", dest="solver_runs", type=_run, nargs="+", metavar="METHOD:RTOL",
                     default=[("tsit5", 1e-8), ("tsit5", 1e-9), ("dopri8", 1e-7), ("dopri8", 1e-8), ("dopri8", 1e-9)])
     args = ap.parse_args(argv)
     if args.solvers:
         return _written({"solvers": {"config": str(args.solvers),
                                      **solvers_only(args.solvers, args.solver_runs, args.batch_scale)}}, args.json)
     if args.batch:
-        rows = batch_only(args.batch, args.batch_ns, args.batch_scale)
+        rows = batch_only(args.batch, args.batch_ns, args.batch_scale, args.batch_runs)
+        if args.batch_runs:
+            rows = {k: {str(n): r for n, r in v.items()} for k, v in rows.items()}
         return _written({"batch": {"config": str(args.batch), **{str(n): r for n, r in rows.items()}}}, args.json)
     t_start = time.perf_counter()
     solver = jw.Solver(method=args.method, rtol=args.rtol, atol=args.atol)
