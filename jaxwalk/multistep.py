@@ -63,6 +63,11 @@ def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Arr
     return jnp.where(valid, (coef @ powers) / denom, 0.0)
 
 
+# |C*_k / C_k|: the ratio of the error constants of the k-value Adams-Moulton and
+# Adams-Bashforth formulas (both of order k; Hairer, Norsett and Wanner, III.1), k = 1..6
+_ERROR_RATIO = (1.0, 1 / 5, 1 / 9, 19 / 251, 27 / 475, 863 / 19087)
+
+
 def _combine(weights: Array, ks: PyTree[Array]) -> PyTree[Array]:
     """``sum_j weights[j] * ks[j]`` over the leading axis of every leaf."""
     return jtu.tree_map(
@@ -122,8 +127,16 @@ class Adams(dfx.AbstractAdaptiveSolver):
     The coefficients, for any spacing of the history, are the integrals of the
     polynomial interpolating the history (:func:`integration_weights`). The error
     estimate is the difference of corrector and predictor: the local error of the
-    order-$k$ predictor, as an embedded Runge--Kutta pair estimates that of its
-    lower-order member.
+    order-$k$ predictor (the order-$(k+1)$ corrector being far more accurate). Like
+    the embedded pair of [`diffrax.Dopri5`][] it estimates the lower order's error and
+    advances with the higher (local extrapolation). With `scaled_error` it is that
+    difference times the ratio of the error constants of the $k$-value
+    Adams--Moulton and Adams--Bashforth formulas ($1/5$, $1/9$, $19/251$, $27/475$,
+    $863/19087$ for $k = 2..6$): the order-$k$ corrector's error, as Shampine and
+    Gordon's codes estimate it; 20x smaller at order 6, so the same `rtol` gives
+    larger steps and larger errors. (On jaxwalk's biped, whose steps start right
+    after impacts with a foot at the ground, the unscaled estimate's more accurate
+    first steps are what keep a scuff from firing: the default.)
 
     The order ramps up from 2 (Euler predicting, the trapezoidal rule correcting)
     by one per accepted step: at the start of every `diffeqsolve`, and after every
@@ -169,12 +182,14 @@ class Adams(dfx.AbstractAdaptiveSolver):
 
     max_order: int = eqx.field(static=True)
     variable_order: bool = eqx.field(static=True)
+    scaled_error: bool = eqx.field(static=True)
 
-    def __init__(self, order: int = 6, variable_order: bool = False):
+    def __init__(self, order: int = 6, variable_order: bool = False, scaled_error: bool = False):
         if not isinstance(order, int) or not 2 <= order <= 7:
             raise ValueError(f"Adams: order must be an integer in [2, 7], got {order!r}")
         self.max_order = order
         self.variable_order = bool(variable_order)
+        self.scaled_error = bool(scaled_error)
 
     def order(self, terms):
         return self.max_order
@@ -210,21 +225,27 @@ class Adams(dfx.AbstractAdaptiveSolver):
         tau = (ts - t0) / h  # (K,) nodes of the history in units of the step; tau[0] = 0
         nodes = jnp.concatenate([jnp.ones((1,), tau.dtype), tau])  # (K + 1,) the corrector's
         # the orders k - 1, k, k + 1 (as far as the history goes): their weights, (3, K) and (3, K + 1)
-        orders = jnp.clip(k + jnp.arange(-1, 2, dtype=k.dtype), 1, count)
+        # (the order k alone without variable_order)
+        offsets = jnp.arange(-1, 2) if self.variable_order else jnp.zeros(1, int)
+        orders = jnp.clip(k + offsets.astype(k.dtype), 1, count)
         weights = jax.vmap(integration_weights, in_axes=(None, 0, None))
         w_pred, w_corr = weights(tau, orders, 1.0), weights(nodes, orders + 1, 1.0)
+        this = 1 if self.variable_order else 0
 
         # P: Adams-Bashforth on the last k values of the history
         ks = scale(fs)
-        y_pred = jtu.tree_map(lambda y, d: y + d, y0, _combine(w_pred[1], ks))
+        y_pred = jtu.tree_map(lambda y, d: y + d, y0, _combine(w_pred[this], ks))
         # E
         f_pred = terms.vf(t1, y_pred, args)
         # C: Adams-Moulton on the step's end and those k values
         ks_c = jtu.tree_map(lambda a, b: jnp.concatenate([a, b]), scale(jtu.tree_map(lambda f: f[None], f_pred)), ks)
-        y1 = jtu.tree_map(lambda y, d: y + d, y0, _combine(w_corr[1], ks_c))
+        y1 = jtu.tree_map(lambda y, d: y + d, y0, _combine(w_corr[this], ks_c))
         # E: the next step's first value
         f1 = terms.vf(t1, y1, args)
-        y_error = jtu.tree_map(lambda a, b: a - b, y1, y_pred)
+        # the local error of the order-k predictor (or, scaled by the ratio of the
+        # error constants, of the order-k corrector)
+        ratio = jnp.asarray(_ERROR_RATIO[: self.history] if self.scaled_error else (1.0,) * self.history)
+        y_error = jtu.tree_map(lambda a, b: ratio[k - 1].astype(a.dtype) * (a - b), y1, y_pred)
 
         count1 = jnp.minimum(count + 1, self.history)
         if self.variable_order:
@@ -236,6 +257,7 @@ class Adams(dfx.AbstractAdaptiveSolver):
             diff = w_corr - jnp.concatenate([jnp.zeros((3, 1), w_pred.dtype), w_pred], axis=1)
             sq = sum(jnp.sum(jnp.reshape(jnp.tensordot(diff.astype(x.dtype), x, axes=1), (3, -1)) ** 2, axis=1)
                      for x in jtu.tree_leaves(ks_c))
+            sq = sq * ratio[orders - 1] ** 2
             lower = (k > 1) & (sq[0] <= sq[1])
             higher = (k == count) | ((k < count) & (sq[2] < sq[1]))
             k1 = jnp.where(lower, k - 1, jnp.where(higher, k + 1, k))
@@ -259,4 +281,7 @@ Adams.__init__.__doc__ = """**Arguments:**
 - `variable_order`: whether the order may go down (and up again) from step to step,
     by the estimates of the neighbouring orders; if `False` it only ramps up to
     `order`.
+- `scaled_error`: whether the error estimate is the order-`k` corrector's (the
+    predictor-corrector difference times the ratio of the error constants) rather
+    than the predictor's (the difference itself).
 """

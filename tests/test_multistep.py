@@ -203,3 +203,15 @@ def test_variable_order_takes_longer_steps_where_stability_limits_them():
         steps[variable] = int(sol.stats["num_steps"])
         np.testing.assert_allclose(sol.ys[-1], jnp.cos(0.02), atol=1e-6)  # y ~ cos t + sin t / 5e4
     assert steps[True] < 0.75 * steps[False], steps
+
+
+def test_scaled_error_estimates_the_lower_order_correctors_error():
+    """The predictor-corrector difference over-estimates the error of the step's
+    result; scaled by the error constants' ratio (1/22 at order 6) it takes larger
+    steps for the same rtol, with an error still below it."""
+    out = {}
+    for scaled in (False, True):
+        sol = dfx.diffeqsolve(LINEAR, Adams(scaled_error=scaled), 0.0, 10.0, None, Y0,
+                              stepsize_controller=dfx.PIDController(rtol=1e-9, atol=1e-11))
+        out[scaled] = (int(sol.stats["num_steps"]), float(jnp.max(jnp.abs(sol.ys[-1] - exact(10.0)))))
+    assert out[True][0] < 0.8 * out[False][0] and out[True][1] < 1e-8, out
