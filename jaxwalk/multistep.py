@@ -133,7 +133,7 @@ class Adams(dfx.AbstractAdaptiveSolver):
     difference times the ratio of the error constants of the $k$-value
     Adams--Moulton and Adams--Bashforth formulas ($1/5$, $1/9$, $19/251$, $27/475$,
     $863/19087$ for $k = 2..6$): the order-$k$ corrector's error, as Shampine and
-    Gordon's codes estimate it; 20x smaller at order 6, so the same `rtol` gives
+    Gordon's codes estimate it; 18x smaller at order 6, so the same `rtol` gives
     larger steps and larger errors. (On jaxwalk's biped, whose steps start right
     after impacts with a foot at the ground, the unscaled estimate's more accurate
     first steps are what keep a scuff from firing: the default.)

@@ -207,7 +207,7 @@ def test_variable_order_takes_longer_steps_where_stability_limits_them():
 
 def test_scaled_error_estimates_the_lower_order_correctors_error():
     """The predictor-corrector difference over-estimates the error of the step's
-    result; scaled by the error constants' ratio (1/22 at order 6) it takes larger
+    result; scaled by the error constants' ratio (27/475 at order 6) it takes larger
     steps for the same rtol, with an error still below it."""
     out = {}
     for scaled in (False, True):
