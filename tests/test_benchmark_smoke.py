@@ -78,6 +78,18 @@ def test_throughputs_solvers_option_compares_methods_on_one_configs_gait(tp):
         tp.main(["--solvers", "x.toml", "--solver-runs", "euler:1e-3"])
 
 
+def test_throughputs_methods_write_one_object_per_run_with_its_evaluations(tp, tmp_path):
+    out = tp.main(["--solvers", str(ROOT / "configs" / "simplest.toml"), "--methods", "tsit5:1e-6", "adams:1e-6",
+                   "--json", str(tmp_path / "s.json")])
+    runs = json.loads((tmp_path / "s.json").read_text())["solvers"]["runs"]
+    assert runs == out["solvers"]["runs"]
+    for r, per in zip(runs, (6, 2)):
+        assert {"method", "rtol", "error", "ms_per_step", "steps", "evaluations"} <= set(r)
+        assert r["error"] < 1e-4 and r["ms_per_step"] > 0
+        # one evaluation at each visit's start, then the method's cost per step
+        assert r["evaluations"] > per * r["steps"] and (r["evaluations"] - per * r["steps"]) <= 20, r
+
+
 def test_the_programs_benchmark_measures_a_step_and_a_design_program(tmp_path):
     mod = _bench("programs")
     cfg = tmp_path / "design.toml"
