@@ -60,6 +60,7 @@ def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Arr
         coef = jnp.where(use[:, None], times_s - nodes[m] * coef, coef)
         denom = jnp.where(use, denom * (nodes - nodes[m]), denom)
     powers = jnp.asarray(sigma, nodes.dtype) ** (j + 1) / (j + 1)  # int_0^sigma s^i ds
+    denom = jnp.where(valid, denom, 1.0)  # (a node past count may coincide with a valid one)
     return jnp.where(valid, (coef @ powers) / denom, 0.0)
 
 
@@ -158,6 +159,18 @@ class Adams(dfx.AbstractAdaptiveSolver):
 
     Dense output (for `SaveAt(ts=...)`, `SaveAt(dense=True)` and events' root finds)
     is the corrector's polynomial (:class:`AdamsInterpolation`), of the step's order.
+
+    !!! warning
+
+        Forward mode ([`diffrax.ForwardMode`][], `jax.jacfwd`) differentiates it
+        exactly. Reverse mode through an adaptive solve
+        ([`diffrax.RecursiveCheckpointAdjoint`][], [`diffrax.DirectAdjoint`][]) is
+        wrong (up to ~1e-2 relative) when the solve's start time is itself
+        differentiated and the history holds more than one value (order >= 3): the
+        recomputation from checkpoints (also plain `jax.checkpoint` around the step
+        and an adaptive accept/reject) gives another cotangent; with every step
+        checkpointed (`RecursiveCheckpointAdjoint(checkpoints=max_steps)`) it is
+        exact. Not understood yet.
 
     Meant for non-stiff problems whose vector field is expensive; a stiff one wants an
     implicit method (e.g. [`diffrax.Kvaerno5`][]). Step-size ratios are best kept

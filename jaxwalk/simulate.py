@@ -56,7 +56,13 @@ class Solver(eqx.Module):
 
 def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=None):
     """The one ``diffeqsolve`` call of every flow: the solver's method, tolerances,
-    step limit and adjoint; never throws (the result code becomes a status)."""
+    step limit and adjoint; never throws (the result code becomes a status).
+    ``adams`` is differentiated in forward mode only: reverse mode through its
+    history is wrong where a solve's start time is itself differentiated, as every
+    visit's but the first is (jaxwalk/multistep.py, tests/test_multistep.py)."""
+    if solver.method == "adams" and solver.adjoint != "forward":
+        raise ValueError(f"Solver(method='adams') takes adjoint='forward' only, got {solver.adjoint!r}: "
+                         "its reverse-mode derivative is not reliable yet (use tsit5 for grad)")
     controller = dfx.PIDController(rtol=solver.rtol, atol=solver.atol,
                                    **({} if norm is None else {"norm": norm}))
     return dfx.diffeqsolve(term, METHODS[solver.method](), t0, t1, None, x0, args, saveat=saveat,

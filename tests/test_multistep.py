@@ -215,3 +215,38 @@ def test_scaled_error_estimates_the_lower_order_correctors_error():
                               stepsize_controller=dfx.PIDController(rtol=1e-9, atol=1e-11))
         out[scaled] = (int(sol.stats["num_steps"]), float(jnp.max(jnp.abs(sol.ys[-1] - exact(10.0)))))
     assert out[True][0] < 0.8 * out[False][0] and out[True][1] < 1e-8, out
+
+
+def _reverse_against_forward(shift, adjoint):
+    """|grad - jacfwd| of a pendulum's end state, t0 = shift * y0[0] (0: still a
+    traced start time, of zero derivative)."""
+    term = dfx.ODETerm(lambda t, y, args: jnp.stack([y[1], -2.0 * jnp.sin(y[0])]))
+
+    def final(y0, adj):
+        t0 = 0.0 if shift is None else shift * y0[0]
+        sol = dfx.diffeqsolve(term, Adams(), t0, 5.0, None, y0, adjoint=adj, max_steps=4096,
+                              stepsize_controller=dfx.PIDController(rtol=1e-10, atol=1e-12))
+        return jnp.array([0.3, -1.0]) @ sol.ys[-1]
+
+    y0 = jnp.array([1.0, 0.2])
+    g = jax.jit(jax.grad(lambda y: final(y, adjoint)))(y0)
+    f = jax.jit(jax.jacfwd(lambda y: final(y, dfx.ForwardMode())))(y0)
+    return float(jnp.max(jnp.abs(g - f)))
+
+
+def test_reverse_mode_equals_forward_mode_from_a_fixed_start_or_every_step_checkpointed():
+    assert _reverse_against_forward(None, dfx.RecursiveCheckpointAdjoint()) < 1e-10
+    assert _reverse_against_forward(0.0, dfx.RecursiveCheckpointAdjoint(checkpoints=4096)) < 1e-10
+
+
+@pytest.mark.xfail(strict=True, reason="reverse mode from a differentiated start time, recomputed from "
+                                       "checkpoints: another cotangent (not understood yet; jaxwalk refuses it)")
+def test_reverse_mode_with_a_differentiated_start_time_recomputed_from_checkpoints():
+    assert _reverse_against_forward(0.0, dfx.RecursiveCheckpointAdjoint()) < 1e-10
+
+
+def test_jaxwalk_refuses_a_reverse_adjoint_with_adams():
+    m = models.get("compass")
+    z = jnp.array([m.GUESS[c] for c in m.MODEL.section.coordinates])
+    with pytest.raises(ValueError, match="adjoint='forward' only"):
+        jw.step(m.MODEL, z, m.Params(), jw.Solver(method="adams", adjoint="reverse"))
