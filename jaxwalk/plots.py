@@ -444,12 +444,20 @@ def survival_curve(radii, counts, ci, outcome_names, path, title=""):
 OUTCOME_COLOURS.update({"singular": "#aec7e8", "diverged": "#c49c94", "sequence_changed": "#ffbb78"})
 
 
+def _no_gait_legend(ax, codes, colours, outcome_names, loc):
+    """A legend of the failures ``codes`` (into ``outcome_names``) of points without a gait."""
+    from matplotlib.patches import Patch
+
+    present = sorted(set(int(c) for c in np.asarray(codes).ravel()))
+    if present:
+        ax.legend(handles=[Patch(color=colours[c], label=f"no gait: {outcome_names[c]}") for c in present],
+                  fontsize=7, loc=loc)
+
+
 def search_points(pts, rho, status, outcome_names, labels, path, title=""):
     """A sampled search, every pair of its fields: each point (``pts (P, D)``) by
     its most stable gait's spectral radius (``rho (P,)``, inf where none) or, where
     no gait exists, by its failure (``status (P,)``, codes into ``outcome_names``)."""
-    from matplotlib.patches import Patch
-
     d = pts.shape[1]
     pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]
     cols = min(3, len(pairs))
@@ -466,10 +474,7 @@ def search_points(pts, rho, status, outcome_names, labels, path, title=""):
         a.set_ylabel(labels[j])
     for a in axs.ravel()[len(pairs):]:
         a.axis("off")
-    present = sorted(set(int(c) for c in status[~gait]))
-    if present:
-        axs.ravel()[0].legend(handles=[Patch(color=colours[c], label=f"no gait: {outcome_names[c]}") for c in present],
-                              fontsize=7, loc="best")
+    _no_gait_legend(axs.ravel()[0], status[~gait], colours, outcome_names, loc="best")
     fig.suptitle(title + " (dots: a gait, by spectral radius; crosses: none, by the failure)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -498,12 +503,7 @@ def _search_panel(ax, xs, ys, rho, status, outcome_names, labels, fig):
         exists = np.isfinite(rho).astype(float)
         if 0 < exists.mean() < 1:
             ax.contour(X, Y, exists, levels=[0.5], colors="w", linestyles="--", linewidths=1.2)
-    present = sorted(set(int(c) for c in np.asarray(status)[np.isnan(rho)].ravel()))
-    from matplotlib.patches import Patch
-
-    if present:
-        ax.legend(handles=[Patch(color=colours[c], label=f"no gait: {outcome_names[c]}") for c in present],
-                  fontsize=7, loc="upper right")
+    _no_gait_legend(ax, np.asarray(status)[np.isnan(rho)], colours, outcome_names, loc="upper right")
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
 

@@ -55,26 +55,16 @@ def measure(cfg, runs: int) -> dict:
 
 def _per_evaluation(cfg, info, n: int = 2000) -> dict:
     """Microseconds per evaluation of the closed loop (``vector_field``) and of the
-    conditions (edges and failures) in the step's first mode at its entry state, each
-    from ``n`` dependent evaluations in one ``fori_loop`` (no dispatch counted); the
-    like-for-like cost of the two tables, apart from their transitions."""
-    import jax.numpy as jnp
+    conditions (edges and failures) in the step's first mode at its entry state, one
+    state, no ``vmap``, each from ``n`` dependent evaluations in one ``fori_loop`` (no dispatch
+    counted; ``evaluation_cost.per_lane_us``): the like-for-like cost of the two
+    tables, apart from their transitions."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from evaluation_cost import per_lane_us
 
-    table, p = cfg.model.table, cfg.params
-    d, t, x = info.modes[0], info.t_entry[0], info.x_entry[0]
-    memory, _ = table.enter(d, t, x, p)
-    out = {}
-    for name, f in (("vector_field_us", lambda y: table.vector_field(d, t, y, memory, p)),
-                    ("conditions_us", lambda y: jnp.sum(table.conditions(d, t, y, memory, p)[0]) * jnp.ones_like(y))):
-        loop = jax.jit(lambda y: jax.lax.fori_loop(0, n, lambda i, y_: y_ + 1e-300 * f(y_), y))
-        jax.block_until_ready(loop(x))
-        best = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            jax.block_until_ready(loop(x))
-            best.append(time.perf_counter() - t0)
-        out[name] = round(1e6 * min(best) / n, 2)
-    return out
+    us = per_lane_us(cfg.model.table, info.modes[0], info.t_entry[0], info.x_entry[0], cfg.params,
+                     cfg.solver.arm_time, None, kinds=("vf", "conditions"), calls=n, runs=3)
+    return {"vector_field_us": round(us["vf"], 2), "conditions_us": round(us["conditions"], 2)}
 
 
 def main(argv=None):

@@ -37,6 +37,7 @@ def main(argv=None):
     import jax
 
     from jaxwalk import step
+    from jaxwalk.simulate import ran
     from jaxwalk.batch import OUTCOMES, run_batch
     from jaxwalk.config import load
     from jaxwalk.status import STEP
@@ -86,7 +87,7 @@ def main(argv=None):
     info = run(jax.numpy.asarray(uni["states"][idx]))
     ends, seqs = Counter(), Counter()
     for j in range(len(idx)):
-        modes = [int(m) for m in np.asarray(info.modes[j]) if m >= 0]
+        modes = [m for _, m in ran(jax.tree.map(lambda a: a[j], info))]
         e = np.asarray(info.edges[j])[len(modes) - 1] if modes else -1
         status = STEP.names[int(info.status[j])]
         where = table.names[modes[-1]] if modes else f"{table.names[table.section[0]]} (the step's start)"
