@@ -286,6 +286,12 @@ class Adams(dfx.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
+    def last_evaluation(self, solver_state) -> PyTree[Array]:
+        """The vector field at the current time, from `solver_state`: the last
+        evaluation of the last step (at its end point, the corrected value), which
+        starts the next step."""
+        return jtu.tree_map(lambda f: f[0], solver_state[1])
+
 
 Adams.__init__.__doc__ = """**Arguments:**
 

@@ -21,6 +21,7 @@ from jaxtyping import Array
 
 from .executables import program
 from .hybrid.graph import HybridModel
+from . import checks
 from .multistep import Adams
 from .status import CODE, OK
 
@@ -54,18 +55,20 @@ class Solver(eqx.Module):
         return Solver(**{**{f: getattr(self, f) for f in self.__dataclass_fields__}, **kw})
 
 
-def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=None):
+def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=None, method=None):
     """The one ``diffeqsolve`` call of every flow: the solver's method, tolerances,
-    step limit and adjoint; never throws (the result code becomes a status).
-    ``adams`` is differentiated in forward mode only: reverse mode through its
-    history is wrong where a solve's start time is itself differentiated, as every
-    visit's but the first is (jaxwalk/multistep.py, tests/test_multistep.py)."""
+    step limit and adjoint (``method``: a solver object in place of the named one);
+    never throws (the result code becomes a status). ``adams`` is differentiated in
+    forward mode only: reverse mode through its history is wrong where a solve's
+    start time is itself differentiated, as every visit's but the first is
+    (jaxwalk/multistep.py, tests/test_multistep.py)."""
     if solver.method == "adams" and solver.adjoint != "forward":
         raise ValueError(f"Solver(method='adams') takes adjoint='forward' only, got {solver.adjoint!r}: "
                          "its reverse-mode derivative is not reliable yet (use tsit5 for grad)")
     controller = dfx.PIDController(rtol=solver.rtol, atol=solver.atol,
                                    **({} if norm is None else {"norm": norm}))
-    return dfx.diffeqsolve(term, METHODS[solver.method](), t0, t1, None, x0, args, saveat=saveat,
+    method = METHODS[solver.method]() if method is None else method
+    return dfx.diffeqsolve(term, method, t0, t1, None, x0, args, saveat=saveat,
                            stepsize_controller=controller, event=event, max_steps=solver.max_steps,
                            adjoint=ADJOINTS[solver.adjoint](), throw=False)
 
@@ -143,79 +146,14 @@ def _first(names, values, tol) -> Array:
 
 class _ActiveRMS(eqx.Module):
     """The RMS norm over a mode's own ``n`` state components of a padded state
-    (its padding is zero): what ``optimistix.rms_norm`` gives on the unpadded one."""
+    (its padding is zero): what ``optimistix.rms_norm`` gives on the unpadded one;
+    of a carried state ``(x, c)`` (:class:`jaxwalk.checks.CarriedChecks`), of ``x``."""
 
     n: Array
+    carried: bool = eqx.field(static=True, default=False)
 
     def __call__(self, x):
-        return optx.two_norm(x) / jnp.sqrt(self.n)
-
-
-def _arm(g, f, t, args):
-    """A mode's edges ``(E,)`` and failures ``(F,)``, armed and scaled: each divided by
-    its scale, ``max(1, |its value at entry|)``, an edge less and a failure plus a
-    ramp of height 1 that decays to 0 over ``arm_time`` after the entry (``args`` as
-    :func:`flow` passes them). So an edge that starts on zero after a transition
-    (heel strike's, a contact just released) cannot fire at entry, and a failure
-    that starts at zero and goes negative fires at once."""
-    scales, t0, arm_time = args[4:]
-    ramp = jnp.maximum(0.0, 1.0 - (t - t0) / arm_time)
-    e = g.shape[0]
-    return g / scales[:e] - ramp, f / scales[e:] + ramp
-
-
-def _read(modes, d, t, x, memory, p, derivative: bool):
-    """Mode ``d``'s ``(edges, failures)`` at ``(t, x)``. Without ``derivative`` (the
-    checks at the start and after each step, and the statuses at the end): of
-    stop-gradient inputs, and each made to depend on the other by a select between
-    two equal values (which XLA folds away). JAX prunes a jitted function to the
-    outputs each call site uses, one copy per pattern: read together, those
-    evaluations are one copy of the closed loop, not three (the biped's ``step``
-    12,996 -> 11,171 lines)."""
-    if derivative:
-        return modes.conditions(d, t, x, memory, p)
-    g, f = modes.conditions(d, *jax.lax.stop_gradient((t, x, memory, p)))
-    return jnp.where(jnp.isfinite(jnp.sum(f)), g, g), jnp.where(jnp.isfinite(jnp.sum(g)), f, f)
-
-
-def _armed(t, y, args, derivative: bool):
-    modes, d, memory, p = args[:4]
-    return _arm(*_read(modes, d, t, y, memory, p, derivative), t, args)
-
-
-def _guard(t, y, args, root: bool = True, **kwargs):
-    """The guard's event condition, the least armed edge, in seconds of ramp (times
-    ``arm_time``: in the arming window the ramp's slope is ``1 / arm_time``, and
-    unscaled the value would move by ``ulp(t) / arm_time`` between adjacent floats of
-    t; a positive constant changes neither the event time nor its derivative); with
-    a derivative in the root find only."""
-    return args[-1] * jnp.min(_armed(t, y, args, derivative=root)[0])
-
-
-def _root_derivative_only(cond):
-    """A guard's event condition ``cond(t, y, args, root)`` as diffrax calls it:
-    positionally, ``(t, y, args)``, at the start and after each step, where only its
-    sign is read, and by keyword in its root find, whose implicit derivative is the
-    event time's. A positional call carries no derivative (``root=False``), so a
-    ``jacfwd`` of the step holds no tangent of those checks; the root find's is kept
-    (``root=True``). Were diffrax to call its root find positionally too, the event
-    time would lose its derivative: tests/test_stepmap.py pins the convention."""
-
-    def wrapped(*pos, **kwargs):
-        if pos:
-            return cond(*jax.lax.stop_gradient(pos[:3]), root=False)
-        return cond(kwargs["t"], kwargs["y"], kwargs["args"], root=True)
-
-    return wrapped
-
-
-def _failed(t, y, args, **kwargs):
-    """Whether any of a mode's armed, scaled failures is at or below zero: one
-    boolean condition for all of them (which one, the caller finds at the end).
-    Apart from the guard, whose arming starts it at or below zero: inside the
-    minimum that would hide a failure crossing in the first step."""
-    f = _armed(t, y, args, derivative=False)[1]
-    return jnp.min(f) <= 0.0 if f.shape[0] else jnp.asarray(False)
+        return optx.two_norm(x[0] if self.carried else x) / jnp.sqrt(self.n)
 
 
 def _term(t, x, args):
@@ -223,8 +161,8 @@ def _term(t, x, args):
     return modes.vector_field(d, t, x, memory, p)
 
 
-def _norm(modes, d) -> _ActiveRMS:
-    return _ActiveRMS(2.0 * jnp.asarray(modes.dims, float)[d])
+def _norm(modes, d, carried: bool = False) -> _ActiveRMS:
+    return _ActiveRMS(2.0 * jnp.asarray(modes.dims, float)[d], carried)
 
 
 def flow(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
@@ -232,7 +170,7 @@ def flow(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     edges crosses zero, a failure, or its time limit.
 
     Guards and failures are terminating events. The guard is the least armed edge
-    (:func:`_arm`), crossing downwards and root-found to its exact time (a
+    (:func:`jaxwalk.checks.arm`), crossing downwards and root-found to its exact time (a
     transition follows, and the step map's derivative needs that time): bisected
     inside the solver step that brackets it, so only the condition's value is traced
     there, and differentiated by the implicit function theorem. The failures are one
@@ -257,18 +195,22 @@ def flow(modes, d, t0, x0: Array, p, solver: Solver, prior=OK) -> Flow:
     status = jnp.where(prior != OK, prior, status)
     active = status == OK
     t1 = jnp.where(active, t0 + modes.limit(d), t0)
-    # scaled by max(1, |value at entry|) (see _arm)
+    # scaled by max(1, |value at entry|) (see checks.arm)
     scales = jax.lax.stop_gradient(jnp.maximum(1.0, jnp.abs(jnp.concatenate([g0, f0]))))
     scales = jnp.where(jnp.isfinite(scales), scales, 1.0)
-    event = dfx.Event((_root_derivative_only(_guard), _failed),
-                      root_finder=_root_finder(solver),
-                      direction=(False, False))
     args = (modes, d, memory, p, scales, t0, solver.arm_time)
-    sol = _solve(dfx.ODETerm(_term), t0, t1, x0, args, solver, dfx.SaveAt(t1=True), event,
-                 _norm(modes, d))
-    t, x = sol.ts[-1], sol.ys[-1]
-    g, f = _read(modes, d, t, x, memory, p, derivative=False)  # for statuses
-    armed_g, armed_f = _arm(g, f, t, args)
+    carried = checks.carries(solver)
+    if carried:
+        conds, term, y0 = (checks.guard_carried, checks.failed_carried), checks.term_and_checks, (x0, checks.checks_of(g0, f0, t0, args))
+    else:
+        conds, term, y0 = (checks.guard, checks.failed), _term, x0
+    event = dfx.Event((checks.root_derivative_only(conds[0]), conds[1]), root_finder=_root_finder(solver),
+                      direction=(False, False))
+    sol = _solve(dfx.ODETerm(term), t0, t1, y0, args, solver, dfx.SaveAt(t1=True), event,
+                 _norm(modes, d, carried), method=checks.CarriedChecks(METHODS[solver.method]()) if carried else None)
+    t, x = sol.ts[-1], (sol.ys[0] if carried else sol.ys)[-1]
+    g, f = checks.read(modes, d, t, x, memory, p, derivative=False)  # for statuses
+    armed_g, armed_f = checks.arm(g, f, t, args)
     which = jnp.argmin(armed_f) if names else 0  # the failure that crossed
     named = jnp.asarray(CODE["solver_failed"])
     for i in reversed(range(len(names))):

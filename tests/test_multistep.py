@@ -109,6 +109,16 @@ def test_two_evaluations_per_step():
     assert len(calls) == 1 + 2 * int(sol.stats["num_steps"]), (len(calls), sol.stats)
 
 
+def test_last_evaluation_is_the_field_at_the_steps_end_point():
+    """``Adams.last_evaluation`` of a step's new state is the vector field at
+    ``(t1, y1)``, the corrected value (what the next step starts from)."""
+    solver = Adams()
+    state = solver.init(LINEAR, 0.0, 0.1, Y0, None)
+    for t0 in (0.0, 0.1, 0.2):  # the order ramping up
+        y1, _, _, state, _ = solver.step(LINEAR, t0, t0 + 0.1, Y0 if t0 == 0.0 else y1, None, state, False)
+        np.testing.assert_array_equal(solver.last_evaluation(state), A @ y1)
+
+
 def test_a_jump_restarts_the_history():
     """``made_jump`` at t0 discards the history passed in: the solve is a cold start's.
     (An array: diffrax 0.7.2 holds a Python ``True`` static, and then, under a

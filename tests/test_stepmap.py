@@ -9,7 +9,9 @@ import pytest
 from conftest import TIGHT, counting_compiles, flow_of, gait
 
 import jaxwalk as jw
+from jaxwalk import checks
 from jaxwalk.models import compass
+from jaxwalk.multistep import Adams
 from jaxwalk.status import CODE
 
 
@@ -64,10 +66,11 @@ def test_grad_with_reverse_adjoint_equals_jacfwd_in_state_and_parameters():
 
 
 def test_diffrax_calls_event_conditions_positionally_to_check_steps_and_by_keyword_to_find_roots():
-    """jaxwalk.simulate._root_derivative_only drops the derivative of a positional
-    call (the checks at the start and after each step, where only the sign is used)
-    and keeps a keyword call's (the root find, whose implicit derivative is the
-    event time's). Here on y' = -y from y0 to y = 1/2: t* = log(2 y0), dt*/dy0 = 1/y0."""
+    """jaxwalk.checks.root_derivative_only makes a positional call (the checks at
+    the start and after each step, where only the sign is used) one with
+    ``root=False``, and a keyword call (the root find, whose implicit derivative is
+    the event time's) one with ``root=True``. Here on y' = -y from y0 to y = 1/2:
+    t* = log(2 y0), dt*/dy0 = 1/y0."""
     import diffrax as dfx
     import optimistix as optx
 
@@ -80,7 +83,7 @@ def test_diffrax_calls_event_conditions_positionally_to_check_steps_and_by_keywo
     def t_event(y0):
         sol = dfx.diffeqsolve(dfx.ODETerm(lambda t, y, a: -y), dfx.Tsit5(), 0.0, 5.0, 0.1, y0[None],
                               stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-12),
-                              event=dfx.Event(jw.simulate._root_derivative_only(guard),
+                              event=dfx.Event(checks.root_derivative_only(guard),
                                               root_finder=optx.Newton(1e-12, 1e-12)),
                               adjoint=dfx.ForwardMode())
         return sol.ts[-1]
@@ -89,6 +92,111 @@ def test_diffrax_calls_event_conditions_positionally_to_check_steps_and_by_keywo
     assert set(calls) == {"positional", "keyword"}
     np.testing.assert_allclose(t, np.log(3.0), rtol=1e-10)
     np.testing.assert_allclose(dt, 1 / 1.5, rtol=1e-8)
+
+
+def _compass_flow_args():
+    m, p, g = gait("compass")
+    modes = m.MODEL.table
+    x0 = modes.pad(m.MODEL.section.embed(g.z, p), modes.section[0])  # the gait's, on the section
+    memory, (g0, f0) = modes.enter(0, 0.0, x0, p)
+    scales = jnp.maximum(1.0, jnp.abs(jnp.concatenate([g0, f0])))
+    return modes, x0, p, (modes, 0, memory, p, scales, 0.0, TIGHT.arm_time)
+
+
+def test_step_checks_carry_no_derivative():
+    """The guard's and the failures' checks after each step read only signs: under
+    jvp the guard's check has a zero tangent, its root-find form a nonzero one."""
+    _, x0, _, args = _compass_flow_args()
+    v = jnp.ones_like(x0)
+    check = lambda x: checks.guard(0.01, x, args, root=False)  # noqa: E731
+    root = lambda x: checks.guard(0.01, x, args, root=True)  # noqa: E731
+    assert float(jax.jvp(check, (x0,), (v,))[1]) == 0.0
+    assert float(jax.jvp(root, (x0,), (v,))[1]) != 0.0  # in seconds of ramp: scaled by arm_time
+
+
+def test_guard_and_failures_checks_of_a_state_are_one_evaluation(monkeypatch):
+    """diffrax calls the guard and the failures one after the other on the same state;
+    the pair evaluates the mode's conditions once (XLA does not merge two copies once
+    the mode index is traced). Every failures check in a traced flow is paired so:
+    there are as many evaluations as failures checks, not as many as both checks.
+    The same objects give the kept value; other objects a new evaluation."""
+    modes, x0, p, args = _compass_flow_args()
+    calls = {"evaluations": 0, "failed": 0}
+    checks_of, failed = checks.checks_of, checks.failed
+
+    def counting_checks_of(*a):
+        calls["evaluations"] += 1
+        return checks_of(*a)
+
+    def counting_failed(*a, **k):
+        calls["failed"] += 1
+        return failed(*a, **k)
+
+    monkeypatch.setattr(checks, "checks_of", counting_checks_of)
+    monkeypatch.setattr(checks, "failed", counting_failed)
+    jax.make_jaxpr(lambda x: jw.flow(modes, jnp.asarray(0), 0.0, x, p, TIGHT))(x0)
+    assert calls["failed"] >= 2 and calls["evaluations"] == calls["failed"], calls
+
+    once = checks.OncePerState()
+    t = jnp.asarray(0.01)
+    first = once(t, x0, args)
+    assert once(t, x0, args) is first  # the pair's second call: kept, then released
+    assert once(t, x0, args) is not first
+    assert once(t, x0 + 0.0, args) is not first
+
+
+@pytest.mark.parametrize("name", ["compass", "kneed"])
+def test_adams_checks_read_from_its_last_evaluation_change_no_bit(name, monkeypatch):
+    """With adams the step checks are the field's, carried in the state
+    (checks.CarriedChecks), not evaluated again after each step: the step, its
+    visits, their solver steps and the Jacobian are bitwise those of the same solver
+    with the checks evaluated after each step; and no check evaluates the model."""
+    m, p, g = gait(name)
+    solver = TIGHT.replace(method="adams", rtol=1e-9, atol=1e-11)
+
+    def run():
+        f = lambda z: jw.step(m.MODEL, z, p, solver)  # noqa: E731
+        z1, info = jax.jit(f)(g.z)
+        return z1, info.durations, info.num_steps, jax.jit(jax.jacfwd(lambda z: f(z)[0]))(g.z)
+
+    calls = {"checks": 0}
+    once = checks.CHECKS
+
+    def counting_checks(*a):
+        calls["checks"] += 1
+        return once(*a)
+
+    monkeypatch.setattr(checks, "CHECKS", counting_checks)
+    carried = run()
+    assert calls["checks"] == 0, calls
+    monkeypatch.setattr(checks, "carries", lambda solver: False)
+    after_each_step = run()
+    assert calls["checks"] > 0
+    for a, b in zip(carried, after_each_step):
+        np.testing.assert_array_equal(a, b)
+    assert int(jnp.sum(carried[2])) > 10
+
+
+def test_carried_checks_step_is_adams_step_with_the_checks_of_its_end_point():
+    """One step of checks.CarriedChecks: x as Adams's own step, c the checks of the
+    step's end point (as evaluated directly), no error on c."""
+    import diffrax as dfx
+
+    modes, x0, p, args = _compass_flow_args()
+    term = dfx.ODETerm(checks.term_and_checks)
+    y0 = (x0, checks.checks_of(*modes.conditions(0, 0.0, x0, args[2], p), 0.0, args))
+    carried = checks.CarriedChecks(Adams())
+    state = carried.init(term, 0.0, 0.01, y0, args)
+    (x1, c1), (ex, ec), _, _, _ = carried.step(term, 0.0, 0.01, y0, args, state, False)
+    plain = Adams()
+    pterm = dfx.ODETerm(jw.simulate._term)
+    px1, pex, _, _, _ = plain.step(pterm, 0.0, 0.01, x0, args, plain.init(pterm, 0.0, 0.01, x0, args), False)
+    np.testing.assert_array_equal(x1, px1)
+    np.testing.assert_array_equal(ex, pex)
+    np.testing.assert_array_equal(ec, 0.0)
+    direct = checks.checks_of(*modes.conditions(0, 0.01, x1, args[2], p), 0.01, args)
+    np.testing.assert_array_equal(c1, direct)
+    assert not np.array_equal(c1, y0[1])
 
 
 def _status(z, p=None, solver=TIGHT, model=compass.MODEL):

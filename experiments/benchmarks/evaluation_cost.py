@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxwalk as jw
-from jaxwalk import config, simulate
+from jaxwalk import checks, config, simulate
 
 KINDS = ("vf", "events", "conditions", "empty")
 
@@ -42,11 +42,11 @@ def per_lane_us(modes, d, t0, x0, p, arm_time, n: int | None, kinds=KINDS, calls
 
     def loop_events(d, x):
         args = setup(d, x)
-        g = simulate._root_derivative_only(simulate._guard)
+        g = checks.root_derivative_only(checks.guard)
 
         def body(i, c):
             y, acc = c
-            return y * (1 + 1e-16 * g(t0, y, args)), acc + simulate._failed(t0, y, args)
+            return y * (1 + 1e-16 * g(t0, y, args)), acc + checks.failed(t0, y, args)
         return jax.lax.fori_loop(0, calls, body, (x, False))
 
     def loop_conditions(d, x):

@@ -67,7 +67,7 @@ from jaxwalk.status import CODE, OK, STATUSES  # noqa: E402
 
 def _armed(f, i: int, sign: float, arm_time: float):
     """Event condition ``i`` of a domain as jaxwalk's flow arms it
-    (:func:`jaxwalk.simulate._arm`): ``f`` over its scale, less (a guard) or plus (a
+    (:func:`jaxwalk.checks.arm`): ``f`` over its scale, less (a guard) or plus (a
     failure) a ramp of height 1 that decays to 0 over ``arm_time``, in seconds of
     ramp."""
     def cond(t, y, args, **kwargs):

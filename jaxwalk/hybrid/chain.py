@@ -302,6 +302,14 @@ class ChainModes(Modes):
     def _conditions_at(self, d, t, x, memory, p):
         return self.hooks[0](*self._closed_loop(d, t, x, memory, p), p)
 
+    def field_and_conditions(self, d, t, x, memory, p):
+        return self._field_and_conditions(*_traced(d, t), x, memory, p)
+
+    @eqx.filter_jit
+    def _field_and_conditions(self, d, t, x, memory, p):
+        loop = self._closed_loop(d, t, x, memory, p)
+        return jnp.concatenate([x[x.shape[0] // 2:], loop[2]]), self.hooks[0](*loop, p)
+
     def outputs(self, d, t, x, memory, p):
         return self._outputs(*_traced(d, t), x, memory, p)
 

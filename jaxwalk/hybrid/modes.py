@@ -68,6 +68,11 @@ class Modes(eqx.Module):
         """``(edges (E,), failures (F,))`` of mode ``d``, real-valued, positive inside
         the mode; an edge or a failure that does not belong to ``d`` reads 1."""
 
+    def field_and_conditions(self, d, t, x: Array, memory: Array, p) -> tuple[Array, tuple[Array, Array]]:
+        """:meth:`vector_field` and :meth:`conditions` at one state (a table whose two
+        read one closed loop evaluates it once for both)."""
+        return self.vector_field(d, t, x, memory, p), self.conditions(d, t, x, memory, p)
+
     @abc.abstractmethod
     def transition(self, d, e, t, x: Array, p) -> tuple[Array, Array, Array]:
         """``(d', x', status)``: where edge ``e`` of mode ``d``, crossed at ``(t,
