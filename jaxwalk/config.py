@@ -104,15 +104,20 @@ class Config:
     def model(self):
         return _built(self.model_name, self.options, self.laws)
 
+    # Cached, so built eagerly (models.eagerly): first asked for inside a trace (e.g.
+    # cfg.params inside a user's jax.jit or vmap) they would hold that trace's tracers,
+    # leaked into every later use.
     @functools.cached_property
     def params(self):  # the model's Params pytree
-        return self.module.Params(**self.raw["params"])
+        with models.eagerly():
+            return self.module.Params(**self.raw["params"])
 
     @functools.cached_property
     def initial(self):  # (s,) section state
         import jax.numpy as jnp
 
-        return jnp.array([self.raw["initial"][n] for n in self.schema["section"]])
+        with models.eagerly():
+            return jnp.array([self.raw["initial"][n] for n in self.schema["section"]])
 
     @functools.cached_property
     def solver(self):
@@ -127,7 +132,8 @@ class Config:
         s = self.raw.get("start")
         if s is None:
             return None
-        return list(self.model.domain_names).index(s["domain"]), jnp.array(s["state"])
+        with models.eagerly():
+            return list(self.model.domain_names).index(s["domain"]), jnp.array(s["state"])
 
 
 # The validation kit: every check of a config, a table or an argument goes through

@@ -199,3 +199,20 @@ def test_a_model_first_built_inside_a_users_jit_is_built_eagerly():
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=root)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split() == ["knees_feet", "6.0", "knees_feet_ground", "6.0"]
+
+
+def test_arrays_first_asked_for_inside_a_trace_are_not_its_tracers():
+    """cfg.params and cfg.initial first read inside a jit (a closure) do not cache
+    that trace's tracers: a later jit closing over them took them as extra arguments
+    its second call did not pass ("Execution supplied 1 arguments but compiled
+    program expected 35", JAX's fast path on a leaked constant)."""
+    from pathlib import Path
+
+    import jax
+
+    cfg = load(Path(__file__).resolve().parents[1] / "configs" / "paper.toml")
+    first = lambda x: x + sum(jax.tree.leaves(cfg.params)) + cfg.initial.sum()
+    jax.jit(first)(1.0)
+    assert not any(isinstance(v, jax.core.Tracer) for v in jax.tree.leaves((cfg.params, cfg.initial)))
+    later = jax.jit(lambda x: x + sum(jax.tree.leaves(cfg.params)) + cfg.initial.sum())
+    assert float(later(1.0)) == float(later(1.0))
