@@ -455,11 +455,15 @@ def _no_gait_legend(ax, codes, colours, outcome_names, loc):
 
 
 def search_points(pts, rho, status, outcome_names, labels, path, title=""):
-    """A sampled search, every pair of its fields: each point (``pts (P, D)``) by
-    its most stable gait's spectral radius (``rho (P,)``, inf where none) or, where
-    no gait exists, by its failure (``status (P,)``, codes into ``outcome_names``)."""
+    """A sampled search, every pair of its fields (more than 4: consecutive pairs,
+    each field once): each point (``pts (P, D)``) by its most stable gait's spectral
+    radius (``rho (P,)``, inf where none) or, where no gait exists, by its failure
+    (``status (P,)``, codes into ``outcome_names``)."""
     d = pts.shape[1]
-    pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]
+    if d <= 4:
+        pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]
+    else:
+        pairs = [(i, i + 1) for i in range(0, d - 1, 2)] + ([(d - 2, d - 1)] if d % 2 else [])
     cols = min(3, len(pairs))
     rows = -(-len(pairs) // cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)

@@ -158,11 +158,12 @@ def test_three_fields_and_a_sample_run(tmp_path):
     path = tmp_path / "sample.toml"
     base = models.__file__.rsplit("/jaxwalk/", 1)[0] + "/configs/compass.toml"
     path.write_text(f'base = "{base}"\n[search]\nbatch = 4\n[search.sample]\nn = 6\nseed = 3\n'
-                    '[search.sample.box]\nslope = [0.05, 0.06]\nhip_mass = [9.0, 11.0]\n')
+                    '[search.sample.box]\nslope = [0.05, 0.06]\nhip_mass = [9.0, 11.0]\nleg_mass = [4.9, 5.1]\n'
+                    'g = [9.8, 9.82]\nmu = [0.8, 0.9]\n')
     assert main(["search", str(path), "--out", str(tmp_path / "sample")]) == 0
     s = json.loads((tmp_path / "sample" / "summary.json").read_text())
     assert s["n_points"] == 6 and s["counts"].get("converged") == 6
-    assert "search_points.png" in s["files"]  # a sample of two fields: the points, pair by pair
+    assert "search_points.png" in s["files"]  # a sample of five fields (a grid takes 3): the points in pairs
     assert (tmp_path / "sample" / "search_points.png").stat().st_size > 1000
 
 

@@ -71,12 +71,12 @@ class Spec:
     max_passes: int
 
 
-def _fields(where, table, known, form) -> tuple:
-    """1 to 3 parameter fields, each ``[lo, hi]`` or (grid) ``[lo, hi, n]``, inside
-    the fields' bounds: ``((lo, hi[, n]), ...)``."""
+def _fields(where, table, known, form, most: int) -> tuple:
+    """1 to ``most`` parameter fields, each ``[lo, hi]`` or (grid) ``[lo, hi, n]``,
+    inside the fields' bounds: ``((lo, hi[, n]), ...)``."""
     keys_of(where, table, tuple(known))
-    if not 1 <= len(table) <= 3:
-        raise ConfigError(f"{where}: expected 1 to 3 parameter fields, got {len(table)}")
+    if not 1 <= len(table) <= most:
+        raise ConfigError(f"{where}: expected 1 to {most} parameter fields, got {len(table)}")
     size, out = form.count(",") + 1, []
     for name, v in table.items():
         w = f"{where}.{name}"
@@ -139,7 +139,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
         raise ConfigError("search: give exactly one of [search.grid] and [search.sample]")
     grid = sample = None
     if "grid" in t:
-        axes = _fields("search.grid", t["grid"], known, "[lo, hi, n]")
+        axes = _fields("search.grid", t["grid"], known, "[lo, hi, n]", 3)  # a grid's maps are 1-3-D
         fields, grid = tuple(t["grid"]), axes
         if math.prod(a[2] for a in axes) > 1_000_000:
             raise ConfigError("search.grid: more than 1,000,000 points")
@@ -153,7 +153,7 @@ def spec(cfg: Config, base_dir=".") -> Spec:
             raise ConfigError(f"search.sample.n: Sobol points keep their balance only in powers of 2 "
                               f"(e.g. {1 << n.bit_length()}), got {n}")
         box = s.get("box", {})
-        ranges = _fields("search.sample.box", box, known, "[lo, hi]")
+        ranges = _fields("search.sample.box", box, known, "[lo, hi]", 16)
         fields, sample = tuple(box), (n, seed, tuple(ranges), method)
     guesses, labels = _guesses(cfg, t.get("guesses", {}), Path(base_dir))
     fp = cfg.settings["fixedpoint"]
