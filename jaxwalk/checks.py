@@ -51,13 +51,19 @@ def armed(t, y, args, derivative: bool):
     return arm(*read(modes, d, t, y, memory, p, derivative), t, args)
 
 
+def _in_seconds(g, args):
+    """The guard's value from the armed edges ``g``: the least, times ``arm_time``
+    (see :func:`guard`)."""
+    return args[-1] * jnp.min(g)
+
+
 def checks_of(g, f, t, args):
     """The step checks ``(2,)`` from a mode's edges ``g`` and failures ``f`` at ``t``:
     the guard's value (as :func:`guard`'s root find) and 1 where a failure is at or
     below zero (else 0). Without derivative: only their signs are read."""
     g, f = arm(g, f, t, args)
     failed = jnp.min(f) <= 0.0 if f.shape[0] else jnp.asarray(False)
-    return jax.lax.stop_gradient(jnp.stack([args[-1] * jnp.min(g), jnp.where(failed, 1.0, 0.0)]))
+    return jax.lax.stop_gradient(jnp.stack([_in_seconds(g, args), jnp.where(failed, 1.0, 0.0)]))
 
 
 class OncePerState:
@@ -96,7 +102,7 @@ def guard(t, y, args, root: bool = True, **kwargs):
     (:class:`OncePerState`)."""
     if not root:
         return CHECKS(t, y, args)[0]
-    return args[-1] * jnp.min(armed(t, y, args, derivative=True)[0])
+    return _in_seconds(armed(t, y, args, derivative=True)[0], args)
 
 
 def root_derivative_only(cond):
@@ -176,7 +182,7 @@ def guard_carried(t, y, args, root: bool = True, **kwargs):
     outside the root find."""
     if not root:
         return y[1][0]
-    return args[-1] * jnp.min(armed(t, y[0], args, derivative=True)[0])
+    return guard(t, y[0], args)
 
 
 def failed_carried(t, y, args, **kwargs):

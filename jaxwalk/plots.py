@@ -459,9 +459,9 @@ def search_points(pts, rho, status, outcome_names, labels, path, title=""):
     each field once): each point (``pts (P, D)``) by its most stable gait's spectral
     radius (``rho (P,)``, inf where none) or, where no gait exists, by its failure
     (``status (P,)``, codes into ``outcome_names``)."""
-    d = pts.shape[1]
+    d = pts.shape[1]  # >= 2
     if d <= 4:
-        pairs = [(i, j) for i in range(d) for j in range(i + 1, d)] or [(0, 0)]
+        pairs = [(i, j) for i in range(d) for j in range(i + 1, d)]
     else:
         pairs = [(i, i + 1) for i in range(0, d - 1, 2)] + ([(d - 2, d - 1)] if d % 2 else [])
     cols = min(3, len(pairs))

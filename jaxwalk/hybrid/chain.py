@@ -130,6 +130,11 @@ def _take(v, idx, fill):
     return jnp.where(idx >= 0, v[jnp.maximum(idx, 0)], fill(idx))
 
 
+def _rates(x, qdd):
+    """``dx/dt`` ``(2n,)`` of the padded state ``x = (q, qd)``: ``(qd, qdd)``."""
+    return jnp.concatenate([x[x.shape[0] // 2:], qdd])
+
+
 def _traced(d, t):
     """The mode index and the time as arrays: through ``eqx.filter_jit`` a Python
     int or float would be static, and every new one would compile the table again.
@@ -293,7 +298,7 @@ class ChainModes(Modes):
         return jnp.where(jnp.isfinite(jnp.sum(memory) + jnp.sum(f)), g, g), qdd
 
     def vector_field(self, d, t, x, memory, p):
-        return jnp.concatenate([x[x.shape[0] // 2:], self._closed_loop(*_traced(d, t), x, memory, p)[2]])
+        return _rates(x, self._closed_loop(*_traced(d, t), x, memory, p)[2])
 
     def conditions(self, d, t, x, memory, p):
         return self._conditions_at(*_traced(d, t), x, memory, p)
@@ -308,7 +313,7 @@ class ChainModes(Modes):
     @eqx.filter_jit
     def _field_and_conditions(self, d, t, x, memory, p):
         loop = self._closed_loop(d, t, x, memory, p)
-        return jnp.concatenate([x[x.shape[0] // 2:], loop[2]]), self.hooks[0](*loop, p)
+        return _rates(x, loop[2]), self.hooks[0](*loop, p)
 
     def outputs(self, d, t, x, memory, p):
         return self._outputs(*_traced(d, t), x, memory, p)
