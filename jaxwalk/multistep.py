@@ -173,8 +173,10 @@ class Adams(dfx.AbstractAdaptiveSolver):
         exact. Not understood yet.
 
     Meant for non-stiff problems whose vector field is expensive; a stiff one wants an
-    implicit method (e.g. [`diffrax.Kvaerno5`][]). Step-size ratios are best kept
-    moderate (e.g. `diffrax.PIDController(factormax=2.0)`).
+    implicit method (e.g. [`diffrax.Kvaerno5`][]). Where stability limits the steps
+    as well as accuracy, an integral controller of reduced gain
+    (`diffrax.PIDController(icoeff=0.5)`) rejects fewer steps than the full gain
+    (on jaxwalk's biped, 6 % fewer steps in all at a smaller error).
 
     ??? cite "Reference"
 

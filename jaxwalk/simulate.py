@@ -55,21 +55,55 @@ class Solver(eqx.Module):
         return Solver(**{**{f: getattr(self, f) for f in self.__dataclass_fields__}, **kw})
 
 
+# Step control per method: diffrax's integral controller (``icoeff = 1``), but for
+# adams at half that gain. A multistep method's steps are limited by stability
+# as much as by accuracy on the biped (hl, hs, kl), where the full gain overshoots
+# into rejected steps (364 of adams's 1,617 on basin_paper.toml's gait at rtol
+# 1e-8); at half the gain, 1,533 steps for an error of P(z) 6.9e-9 against 1,632
+# for 2.9e-8; at equal error tsit5 takes more steps with it (1,829 against 1,621);
+# the compass is unchanged (docs/performance.md, "Adams's step control").
+STEP_CONTROL = {"adams": {"icoeff": 0.5}}
+# The error order of a method's first step, where it differs from the method's:
+# adams starts every visit at order 2 (Euler predicting, the trapezoidal rule
+# correcting), whose error is O(h^2).
+FIRST_ERROR_ORDER = {"adams": 2}
+
+
+def controller(solver: "Solver", norm=None) -> dfx.PIDController:
+    """The step-size controller of ``solver``'s flows: its tolerances and its
+    method's :data:`STEP_CONTROL` (``norm``: the error norm, default diffrax's RMS)."""
+    return dfx.PIDController(rtol=solver.rtol, atol=solver.atol, **STEP_CONTROL.get(solver.method, {}),
+                             **({} if norm is None else {"norm": norm}))
+
+
+def first_step(ctrl: dfx.PIDController, term, method, t0, t1, y0, args, error_order):
+    """diffrax's own choice of a first step (Hairer, Norsett and Wanner's, in
+    ``PIDController.init``) for a first step of error order ``error_order``, without
+    derivative (as diffrax's). Inside ``diffeqsolve`` that choice is never made
+    (diffrax 0.7.2): the term reaches it wrapped (``WrapTerm``), which its
+    ``isinstance(terms, ODETerm)`` check refuses, and every solve starts with a
+    step of 0.01 s, rejected down from there (tests/test_multistep.py pins it)."""
+    tnext, _ = ctrl.init(term, t0, t1, y0, None, args, method.func, error_order)
+    return jax.lax.stop_gradient(tnext - t0)
+
+
 def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=None, method=None):
     """The one ``diffeqsolve`` call of every flow: the solver's method, tolerances,
-    step limit and adjoint (``method``: a solver object in place of the named one);
-    never throws (the result code becomes a status). ``adams`` is differentiated in
+    step control (:func:`controller`; adams's first step: :func:`first_step`), step
+    limit and adjoint (``method``: a solver object in place of the named one); never
+    throws (the result code becomes a status). ``adams`` is differentiated in
     forward mode only: reverse mode through its history is wrong where a solve's
     start time is itself differentiated, as every visit's but the first is
     (jaxwalk/multistep.py, tests/test_multistep.py)."""
     if solver.method == "adams" and solver.adjoint != "forward":
         raise ValueError(f"Solver(method='adams') takes adjoint='forward' only, got {solver.adjoint!r}: "
                          "its reverse-mode derivative is not reliable yet (use tsit5 for grad)")
-    controller = dfx.PIDController(rtol=solver.rtol, atol=solver.atol,
-                                   **({} if norm is None else {"norm": norm}))
     method = METHODS[solver.method]() if method is None else method
-    return dfx.diffeqsolve(term, method, t0, t1, None, x0, args, saveat=saveat,
-                           stepsize_controller=controller, event=event, max_steps=solver.max_steps,
+    ctrl = controller(solver, norm)
+    order = FIRST_ERROR_ORDER.get(solver.method)
+    dt0 = None if order is None else first_step(ctrl, term, method, t0, t1, x0, args, order)
+    return dfx.diffeqsolve(term, method, t0, t1, dt0, x0, args, saveat=saveat,
+                           stepsize_controller=ctrl, event=event, max_steps=solver.max_steps,
                            adjoint=ADJOINTS[solver.adjoint](), throw=False)
 
 

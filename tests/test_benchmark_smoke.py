@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import config, linalg
+from jaxwalk import config, linalg, simulate
 from jaxwalk.status import CODE, OK
 
 from conftest import compass_field_hlo
@@ -159,3 +159,22 @@ def test_the_contacts_benchmark_measures_both_contact_models_on_one_gait(tmp_pat
     assert all(r["stablehlo_lines"] > 100 and r["ms_per_step"] > 0 for r in (paper, uni))
     assert out["ratio"]["stablehlo_lines"] == round(uni["stablehlo_lines"] / paper["stablehlo_lines"], 2)
     assert json.loads((tmp_path / "c.json").read_text())["ratio"] == out["ratio"]
+
+
+def test_the_alternating_benchmark_times_each_run_in_turns_and_restores_the_step_control():
+    mod = _bench("alternate")
+    saved = dict(simulate.STEP_CONTROL)
+    cfg = config.load(ROOT / "configs" / "compass.toml")
+    runs = [mod.parse_run(r) for r in ("tsit5:1e-7", "adams:1e-7:1.0", "adams:1e-7")]
+    assert runs[1] == ("adams", 1e-7, 1.0) and runs[2] == ("adams", 1e-7, None)
+    rows = mod.alternate(cfg, runs, n=2, repeats=2, log=lambda *a: None)
+    assert [r["run"] for r in rows] == ["tsit5:1e-07", "adams:1e-07:1.0", "adams:1e-07"]
+    assert all(len(r["ms_per_lane_step"]) == 2 and r["median_ms_per_lane_step"] > 0 for r in rows)
+    # the loop runs every visit until its slowest lane is done
+    assert all(r["loop_iterations"] >= r["steps_mean"] > 0 for r in rows)
+    assert rows[0]["ratio_to_first"] == 1.0
+    # the gain given in the run is the one the flow was traced with, and only there
+    assert rows[1]["steps_mean"] != rows[2]["steps_mean"]
+    assert simulate.STEP_CONTROL == saved
+    with pytest.raises(Exception, match="METHOD:RTOL"):
+        mod.parse_run("rk4:1e-8")

@@ -10,7 +10,7 @@ import optimistix as optx
 import pytest
 
 import jaxwalk as jw
-from jaxwalk import models
+from jaxwalk import models, simulate
 from jaxwalk.multistep import Adams, integration_weights
 
 A = jnp.array([[-0.1, 1.0], [-1.0, -0.1]])  # a damped rotation: y(t) = expm(A t) y0
@@ -213,6 +213,49 @@ def test_variable_order_takes_longer_steps_where_stability_limits_them():
         steps[variable] = int(sol.stats["num_steps"])
         np.testing.assert_allclose(sol.ys[-1], jnp.cos(0.02), atol=1e-6)  # y ~ cos t + sin t / 5e4
     assert steps[True] < 0.75 * steps[False], steps
+
+
+def test_jaxwalks_step_control_for_adams_rejects_fewer_steps_where_stability_limits_them():
+    """y' = -1000 (y - cos t): past its transient the step sits at the stability
+    limit. diffrax's integral controller at full gain overshoots it and is rejected
+    back (186 of 763 steps over [0, 0.5] at rtol 1e-8); jaxwalk's for adams
+    (:func:`jaxwalk.simulate.controller`, half the gain) about half as often (95 of
+    693), at the same accuracy (both 8.8e-7 from the slow solution, its
+    O(1e-6) term omitted)."""
+    term = dfx.ODETerm(lambda t, y, args: -1000.0 * (y - jnp.cos(t)))
+    solver = jw.Solver(method="adams", rtol=1e-8, atol=1e-10)
+    stats = {}
+    for name, ctrl in (("diffrax", dfx.PIDController(rtol=1e-8, atol=1e-10)), ("jaxwalk", simulate.controller(solver))):
+        sol = dfx.diffeqsolve(term, Adams(), 0.0, 0.5, None, jnp.array([0.0]), stepsize_controller=ctrl,
+                              max_steps=10_000)
+        # y = (cos t + sin t / 1000) / (1 + 1e-6) once the transient has decayed
+        np.testing.assert_allclose(sol.ys[-1], (jnp.cos(0.5) + jnp.sin(0.5) / 1000) / (1 + 1e-6), atol=1e-9)
+        stats[name] = int(sol.stats["num_rejected_steps"]), int(sol.stats["num_steps"])
+    assert stats["jaxwalk"][0] < 0.6 * stats["diffrax"][0], stats
+    assert stats["jaxwalk"][1] < stats["diffrax"][1], stats
+
+
+def test_first_step_is_diffraxs_initial_step_which_diffeqsolve_itself_never_takes():
+    """y' = -1000 y, y(0) = 1: diffrax's heuristic (Hairer, Norsett and Wanner II.4)
+    gives h0 = 0.01 |y|/|f| = 1e-5, d2 = |f(y0 + h0 f0) - f0| / h0 / scale = 1e6 /
+    scale and, for error order 2, h1 = (0.01 / d2)^(1/2), below 100 h0. Inside
+    diffeqsolve (diffrax 0.7.2) the term is wrapped and the heuristic falls back to
+    0.01 s, so that its first steps are rejected down from there: adams's flows take
+    :func:`jaxwalk.simulate.first_step` instead. (Should diffrax mend it, the
+    rejections below fall and this test says so.)"""
+    term = dfx.ODETerm(lambda t, y, args: -1000.0 * y)
+    ctrl = dfx.PIDController(rtol=1e-8, atol=1e-10)
+    y0 = jnp.array([1.0])
+    dt0 = simulate.first_step(ctrl, term, Adams(), 0.0, 1.0, y0, None, 2)
+    scale = 1e-10 + 1e-8 * 1.0
+    assert float(dt0) == pytest.approx((0.01 * scale / 1e6) ** 0.5, rel=1e-9)
+    rejected = {}
+    for name, first in (("diffrax", None), ("first_step", dt0)):
+        sol = dfx.diffeqsolve(term, Adams(), 0.0, 0.01, first, y0, stepsize_controller=ctrl, max_steps=10_000)
+        np.testing.assert_allclose(sol.ys[-1], jnp.exp(-10.0), rtol=1e-5)
+        rejected[name] = int(sol.stats["num_rejected_steps"])
+    # from 0.01 s down to ~1e-8 s by at most a factor 5 (factormin) a rejection
+    assert rejected["diffrax"] >= rejected["first_step"] + 6, rejected
 
 
 def test_scaled_error_estimates_the_lower_order_correctors_error():

@@ -193,7 +193,7 @@ def _solve(d, p, solver, x, t1, e, m):
     """One domain from 0 to ``t1``, no events: adaptive (``m`` None) or ``m`` equal steps."""
     term = dfx.ODETerm(lambda t, y, a: d.vector_field(t, y, a, p))
     if m is None:
-        ctrl, dt0, max_steps = dfx.PIDController(rtol=solver.rtol, atol=solver.atol), None, solver.max_steps
+        ctrl, dt0, max_steps = jw.simulate.controller(solver), None, solver.max_steps
     else:
         ctrl, dt0, max_steps = dfx.ConstantStepSize(), t1 / m, m + 1
     sol = dfx.diffeqsolve(term, jw.simulate.METHODS[solver.method](), 0.0, t1, dt0, x, e,

@@ -3,8 +3,8 @@
     python experiments/benchmarks/stiffness.py [CONFIG] [--samples K] [--json PATH]
 
 For the config's ``[initial]`` state, its parameters and its solver (an explicit
-Runge-Kutta method): one step map, then each domain of the step integrated again
-(the model's own domains, which tests/test_modes.py holds equal to its mode table)
+Runge-Kutta method): one step map, then each of its visits integrated again
+(the mode of the model's table, :attr:`jaxwalk.HybridModel.table`, the step map's own)
 from its entry for its duration with ``SaveAt(steps=True)`` (jaxwalk's solve, the
 same method and tolerances, no events), which gives the solver's own accepted steps (the step
 map's count, ``StepInfo.num_steps``, has its rejected ones too). At ``K`` of those
@@ -62,14 +62,16 @@ def stable_step(R, eigenvalues, rs=np.geomspace(1e-3, 1e2, 5001)) -> float:
     return float(min(steps)) if steps else float("inf")
 
 
-def domain_steps(domain, t0, x0, duration, p, solver: jw.Solver):
-    """The solver's step ends ``(m,)`` and states ``(m, 2n)`` across one domain."""
-    entry = domain.entry(t0, x0, p)
-    term = dfx.ODETerm(lambda t, x, args: domain.vector_field(t, x, entry, p))
+def domain_steps(modes, d, t0, x0, duration, p, solver: jw.Solver):
+    """The solver's step ends ``(m,)`` and padded states ``(m, 2n)`` across a visit
+    of mode ``d`` of the table ``modes`` entered at ``(t0, x0)``, and the visit's
+    entry memory."""
+    memory, _ = modes.enter(d, t0, x0, p)
+    term = dfx.ODETerm(lambda t, x, args: modes.vector_field(d, t, x, memory, p))
     sol = _solve(term, t0, t0 + duration, x0, None, solver, dfx.SaveAt(steps=True))
     ts = np.asarray(sol.ts)
     keep = np.isfinite(ts)
-    return ts[keep], np.asarray(sol.ys)[keep], entry
+    return ts[keep], np.asarray(sol.ys)[keep], memory
 
 
 def measure(cfg, samples: int) -> list[dict]:
@@ -79,13 +81,15 @@ def measure(cfg, samples: int) -> list[dict]:
     if int(info.status) != OK:
         raise SystemExit(f"stiffness: the step from [initial] ends in status {int(info.status)}")
     R = stability_function(METHODS[solver.method].tableau)
-    rows = []
+    modes, rows = M.table, []
     for i, n in enumerate(np.asarray(info.num_steps)):
-        dom = M.domains[info.first + i]
+        d = int(info.modes[i])
+        if d < 0:
+            continue
         t0, x0, T = info.t_entry[i], info.x_entry[i], info.durations[i]
-        ts, ys, entry = domain_steps(dom, t0, x0, T, p, solver)
+        ts, ys, memory = domain_steps(modes, d, t0, x0, T, p, solver)
         dts = np.diff(np.concatenate([[float(t0)], ts]))
-        J = jax.jit(jax.jacfwd(lambda t, x: dom.vector_field(t, x, entry, p), argnums=1))
+        J = jax.jit(jax.jacfwd(lambda t, x: modes.vector_field(d, t, x, memory, p), argnums=1))
         at = []
         for k in np.unique(np.linspace(0, len(ts) - 1, samples).astype(int)):
             ev = np.linalg.eigvals(np.asarray(J(ts[k], ys[k])))
@@ -94,7 +98,7 @@ def measure(cfg, samples: int) -> list[dict]:
                        "fastest_abs_eigenvalue_per_s": float(np.max(np.abs(ev))), "stable_step_s": h,
                        "stable_over_step": h / float(dts[k])})
         ratios = [a["stable_over_step"] for a in at]
-        rows.append({"domain": dom.name, "duration_s": float(T), "solver_steps_in_step_map": int(n),
+        rows.append({"domain": modes.names[d], "duration_s": float(T), "solver_steps_in_step_map": int(n),
                      "accepted_steps_here": int(len(ts)), "mean_step_s": float(dts.mean()),
                      "min_step_s": float(dts.min()), "stable_over_step_min": float(min(ratios)),
                      "stable_over_step_median": float(np.median(ratios)), "samples": at})
