@@ -60,8 +60,9 @@ class Solver(eqx.Module):
 # as much as by accuracy on the biped (hl, hs, kl), where the full gain overshoots
 # into rejected steps (364 of adams's 1,617 on basin_paper.toml's gait at rtol
 # 1e-8); at half the gain, 1,533 steps for an error of P(z) 6.9e-9 against 1,632
-# for 2.9e-8; at equal error tsit5 takes more steps with it (1,829 against 1,621);
-# the compass is unchanged (docs/performance.md, "Adams's step control").
+# for 2.9e-8 (with its own first step too, :func:`first_step`: 1,446 and 1.4e-8);
+# tsit5 takes more steps with it (1,829 against 1,621); the compass is unchanged
+# at equal error (docs/performance.md, "Adams's step control").
 STEP_CONTROL = {"adams": {"icoeff": 0.5}}
 # The error order of a method's first step, where it differs from the method's:
 # adams starts every visit at order 2 (Euler predicting, the trapezoidal rule
