@@ -22,8 +22,8 @@ from __future__ import annotations
 import os
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # its neighbours, _pin and throughput
 if __name__ == "__main__":  # before JAX creates its thread pool
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import _pin
 
     _pin.pin()
@@ -38,6 +38,7 @@ import numpy as np  # noqa: E402
 
 import jaxwalk as jw  # noqa: E402
 from jaxwalk import config, simulate  # noqa: E402
+from throughput import perturbed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -72,7 +73,7 @@ def compile_run(cfg, run, zs):
 def alternate(cfg, runs, n: int, repeats: int, log=print) -> list[dict]:
     """One row per run (see the module's text); ``ratio_to_first`` is the median over
     the rounds of (the first run's time / this run's) in the same round."""
-    zs = jax.numpy.asarray(_states(cfg.initial, n))
+    zs = perturbed(cfg.initial, n, 1e-3)
     rows = []
     for run in runs:
         fn, mean, loop = compile_run(cfg, run, zs)
@@ -94,11 +95,6 @@ def alternate(cfg, runs, n: int, repeats: int, log=print) -> list[dict]:
             f"{row['median_ms_per_lane_step']:7.4g} ms per lane-step (median of {repeats}), "
             f"first / this {row['ratio_to_first']:.2f}")
     return rows
-
-
-def _states(z, n: int, scale: float = 1e-3, seed: int = 0):
-    dz = scale * jax.random.normal(jax.random.PRNGKey(seed), (n, z.shape[0]))
-    return np.asarray(z + dz.at[0].set(0.0), float)
 
 
 def main(argv=None) -> int:
