@@ -33,7 +33,7 @@ from .errors import ConfigError
 
 
 # Integration methods (the keys of jaxwalk.simulate.METHODS; a test keeps them equal).
-METHOD_NAMES = ("tsit5", "dopri5", "dopri8", "kvaerno5", "adams")
+METHOD_NAMES = ("tsit5", "dopri5", "dopri8", "kvaerno5", "adams", "bdf")
 SECTIONS = {
     "solver": {
         "method": ("choice", "tsit5", METHOD_NAMES),

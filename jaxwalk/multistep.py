@@ -7,6 +7,9 @@ multistep method reuses the vector field's values at the previous steps instead:
 ``solver_state`` as fixed-shape arrays with a count of valid entries (the pattern
 of :class:`diffrax.LeapfrogMidpoint`), so that it works under ``jax.vmap`` with lanes
 whose histories differ, and diffrax keeps it unchanged across a rejected step.
+:class:`BDF`, for stiff stretches, keeps the solution's past values and a Jacobian
+of the vector field, and solves each step's implicit formula by diffrax's chord
+iteration (:class:`diffrax.VeryChord`) on it.
 
 Nothing here depends on the rest of jaxwalk: the module could go upstream as is.
 """
@@ -16,13 +19,37 @@ from typing import ClassVar
 
 import diffrax as dfx
 import equinox as eqx
+import equinox.internal as eqxi
 import jax
 import jax.lax as lax
 import jax.numpy as jnp
 import jax.tree_util as jtu
+import optimistix as optx
+from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, ArrayLike, PyTree
 
-__all__ = ["Adams", "AdamsInterpolation", "integration_weights"]
+__all__ = ["Adams", "AdamsInterpolation", "BDF", "BDFInterpolation", "integration_weights", "lagrange_weights"]
+
+
+def _lagrange(nodes: Array, count: ArrayLike) -> tuple[Array, Array, Array]:
+    """The Lagrange basis of the first ``count`` nodes in the monomial basis:
+    ``coef[j, i]``, the coefficient of ``s^i`` in ``prod_{m != j, m valid} (s - nodes[m])``,
+    its normalisation ``denom[j]`` (the product at ``nodes[j]``), and which nodes are
+    valid. Elementwise operations only: no linear solve, which on a CPU is a library
+    call per step, and one per lane under ``vmap``."""
+    n = nodes.shape[0]
+    j = jnp.arange(n)
+    valid = j < count
+    nodes = jnp.where(valid, nodes, 0.0)
+    coef = jnp.zeros((n, n), nodes.dtype).at[:, 0].set(1.0)
+    denom = jnp.ones((n,), nodes.dtype)
+    for m in range(n):
+        use = valid[m] & (j != m)
+        times_s = jnp.concatenate([jnp.zeros((n, 1), nodes.dtype), coef[:, :-1]], axis=1)
+        coef = jnp.where(use[:, None], times_s - nodes[m] * coef, coef)
+        denom = jnp.where(use, denom * (nodes - nodes[m]), denom)
+    denom = jnp.where(valid, denom, 1.0)  # (a node past count may coincide with a valid one)
+    return coef, denom, valid
 
 
 def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Array:
@@ -30,11 +57,10 @@ def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Arr
 
     Finds ``w`` with $\int_0^\sigma p(s)\,ds = \sum_j w_j\,p(\tau_j)$ for every
     polynomial $p$ of degree below ``count``: $w_j$ is the integral of the $j$-th
-    Lagrange basis polynomial of the valid nodes, built factor by factor in the
-    monomial basis (elementwise operations only: no linear solve, which on a CPU is a
-    library call per step, and one per lane under ``vmap``). The nodes past ``count``
-    get weight zero (their values may be anything finite), so that the number of
-    valid nodes may be traced and differ between the lanes of a ``vmap``.
+    Lagrange basis polynomial of the valid nodes (:func:`lagrange_weights` gives its
+    value and derivative). The nodes past ``count`` get weight zero (their values
+    may be anything finite), so that the number of valid nodes may be traced and
+    differ between the lanes of a ``vmap``.
 
     **Arguments:**
 
@@ -47,20 +73,24 @@ def integration_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike) -> Arr
 
     The weights, shape `(N,)`, zero past `count`.
     """
-    n = nodes.shape[0]
-    j = jnp.arange(n)
-    valid = j < count
-    nodes = jnp.where(valid, nodes, 0.0)
-    # coef[j, i]: the coefficient of s^i in prod_{m != j, m valid} (s - nodes[m])
-    coef = jnp.zeros((n, n), nodes.dtype).at[:, 0].set(1.0)
-    denom = jnp.ones((n,), nodes.dtype)
-    for m in range(n):
-        use = valid[m] & (j != m)
-        times_s = jnp.concatenate([jnp.zeros((n, 1), nodes.dtype), coef[:, :-1]], axis=1)
-        coef = jnp.where(use[:, None], times_s - nodes[m] * coef, coef)
-        denom = jnp.where(use, denom * (nodes - nodes[m]), denom)
-    powers = jnp.asarray(sigma, nodes.dtype) ** (j + 1) / (j + 1)  # int_0^sigma s^i ds
-    denom = jnp.where(valid, denom, 1.0)  # (a node past count may coincide with a valid one)
+    coef, denom, valid = _lagrange(nodes, count)
+    i = jnp.arange(nodes.shape[0])
+    powers = jnp.asarray(sigma, nodes.dtype) ** (i + 1) / (i + 1)  # int_0^sigma s^i ds
+    return jnp.where(valid, (coef @ powers) / denom, 0.0)
+
+
+def lagrange_weights(nodes: Array, count: ArrayLike, sigma: ArrayLike, derivative: bool = False) -> Array:
+    r"""Weights of the polynomial interpolating at the first ``count`` nodes, at ``sigma``:
+    $p(\sigma) = \sum_j w_j\,p(\tau_j)$ (or $p'(\sigma)$, with ``derivative``) for every
+    polynomial $p$ of degree below ``count``. Arguments and result as
+    :func:`integration_weights`'."""
+    coef, denom, valid = _lagrange(nodes, count)
+    i = jnp.arange(nodes.shape[0])
+    sigma = jnp.asarray(sigma, nodes.dtype)
+    if derivative:
+        powers = i * sigma ** jnp.maximum(i - 1, 0)  # d/ds s^i
+    else:
+        powers = sigma**i
     return jnp.where(valid, (coef @ powers) / denom, 0.0)
 
 
@@ -305,4 +335,202 @@ Adams.__init__.__doc__ = """**Arguments:**
 - `scaled_error`: whether the error estimate is the order-`k` corrector's (the
     predictor-corrector difference times the ratio of the error constants) rather
     than the predictor's (the difference itself).
+"""
+
+
+class BDFInterpolation(dfx.AbstractLocalInterpolation):
+    r"""Dense output of a :class:`BDF` step: the polynomial the step's formula
+    differentiates, interpolating the solution at the step's end and at the history's
+    times, so that it is exactly the step's solution at `t1` and of the step's order.
+
+    **Arguments:**
+
+    - `t0`, `t1`: the step.
+    - `y0`: the solution at `t0`.
+    - `nodes`: shape `(N,)`, the nodes in units of the step, `(t_j - t0) / (t1 - t0)`
+        (the step's end first, then the history).
+    - `deltas`: PyTree of shape `(N, *y.shape)`: the solution at each node less `y0`.
+    - `count`: integer scalar, the number of valid nodes.
+    """
+
+    t0: ArrayLike
+    t1: ArrayLike
+    y0: PyTree[Array]
+    nodes: Array
+    deltas: PyTree[Array]
+    count: Array
+
+    def evaluate(self, t0: ArrayLike, t1: ArrayLike | None = None, left: bool = True) -> PyTree[Array]:
+        del left
+        if t1 is not None:
+            return jtu.tree_map(lambda a, b: a - b, self.evaluate(t1), self.evaluate(t0))
+        sigma = (t0 - self.t0) / _safe_step(self.t0, self.t1)
+        step = _combine(lagrange_weights(self.nodes, self.count, sigma), self.deltas)
+        return jtu.tree_map(lambda y, u: y + u, self.y0, step)
+
+
+class BDF(dfx.AbstractImplicitSolver, dfx.AbstractAdaptiveSolver):
+    r"""Variable-step, variable-coefficient backward differentiation formulae,
+    orders 1 to `order`, with a chord Newton iteration whose Jacobian is kept across
+    steps.
+
+    A step of order $k$ finds $y_1$ with $p'(t_1) = f(t_1, y_1)$, where $p$ is the
+    polynomial through $y_1$ and the last $k$ values of the solution (for any
+    spacing: :func:`lagrange_weights`). The iteration starts from the predictor (the
+    polynomial through the last $k + 1$ values, extrapolated to $t_1$; Euler's from
+    the first value) and is diffrax's chord method (:class:`diffrax.VeryChord`, from
+    `root_finder`), its matrix $d_0 I - h J$ formed each step from a Jacobian $J$ of
+    the vector field kept in `solver_state`: evaluated (`jax.jacfwd`) at the start,
+    after every jump, and again, inside the step, whenever the iteration fails to
+    converge with the kept one (that second try failing too, the step is rejected:
+    its error is infinite). A step costs the iteration's evaluations (one or two
+    where the Jacobian is fresh enough) and one LU factorisation.
+
+    The error estimate is the corrector--predictor difference $y_1 - y_p$ times
+    $1 / (1 + d_0 c)$, with $d_0$ the formula's weight of $y_1$ and $c$ the predictor's
+    span in units of the step (for constant steps $c = k + 1$ and $d_0 = \sum_{j \le k} 1/j$):
+    the local error of the order-$k$ formula, for any spacing. The order ramps up from 1
+    (backward Euler) by one per accepted step to `order`, at the start and after every
+    jump; a rejected step leaves the history as it was.
+
+    `solver_state` is `(ts, ys, count, f0, jac)`: `ts` shape `(K,)` the history's times
+    (newest first, `ts[0]` the current time), `ys` a PyTree of shape `(K, *y.shape)` the
+    solution there, `count` the number of valid entries, `f0` the vector field at the
+    start (the first predictor's), `jac` shape `(n, n)` the kept Jacobian of the
+    flattened field; `K = order + 1`.
+
+    For an ODE (a term whose control is the scalar step). Forward mode
+    differentiates it (`jax.jacfwd`, [`diffrax.ForwardMode`][]): each
+    step's root by the implicit function theorem (optimistix's), the kept Jacobian
+    held constant (it only steers the iteration). Meant for stiff problems whose
+    state is small (the Jacobian is dense).
+
+    ??? cite "Reference"
+
+        ```bibtex
+        @book{hairer1996solving,
+            title={Solving Ordinary Differential Equations II: Stiff and
+                   Differential-Algebraic Problems},
+            author={Hairer, E. and Wanner, G.},
+            edition={2},
+            year={1996},
+            publisher={Springer},
+            note={Section III.5, variable step size multistep methods},
+        }
+        ```
+    """
+
+    term_structure: ClassVar = dfx.AbstractTerm
+    interpolation_cls: ClassVar[Callable[..., BDFInterpolation]] = BDFInterpolation
+
+    max_order: int = eqx.field(static=True)
+    root_finder: optx.AbstractRootFinder
+    root_find_max_steps: int = eqx.field(static=True)
+
+    def __init__(self, order: int = 5, root_finder: optx.AbstractRootFinder | None = None,
+                 root_find_max_steps: int = 4):
+        if not isinstance(order, int) or not 1 <= order <= 5:
+            raise ValueError(f"BDF: order must be an integer in [1, 5], got {order!r}")
+        self.max_order = order
+        self.root_finder = (dfx.with_stepsize_controller_tols(dfx.VeryChord)()
+                            if root_finder is None else root_finder)
+        self.root_find_max_steps = root_find_max_steps
+
+    def order(self, terms):
+        return self.max_order
+
+    @property
+    def history(self) -> int:
+        """The number of past values of the solution kept, `order + 1`."""
+        return self.max_order + 1
+
+    def _jacobian(self, terms, t, y, args):
+        flat, unravel = ravel_pytree(y)
+        fn = lambda v: ravel_pytree(terms.vf(t, unravel(v), args))[0]
+        return lax.stop_gradient(jax.jacfwd(fn)(lax.stop_gradient(flat)))
+
+    def init(self, terms, t0, t1, y0, args):
+        del t1
+        return self._start(terms, t0, y0, args)
+
+    def _start(self, terms, t0, y0, args):
+        k = self.history
+        ts = jnp.full((k,), t0, dtype=jnp.result_type(t0, float))
+        ys = jtu.tree_map(lambda y: jnp.broadcast_to(y, (k,) + jnp.shape(y)), y0)
+        f0 = terms.vf(t0, y0, args)
+        return ts, ys, jnp.asarray(1, dtype=jnp.int32), f0, self._jacobian(terms, t0, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        if made_jump is not False:
+            solver_state = lax.cond(made_jump, lambda s: self._start(terms, t0, y0, args), lambda s: s, solver_state)
+        ts, ys, count, f0, jac = solver_state
+        h = _safe_step(t0, t1)
+        control = terms.contr(t0, t1)
+        tau = (ts - t0) / h  # (K,) the history in units of the step; tau[0] = 0
+        k = jnp.clip(count - 1, 1, self.max_order)  # this step's order
+        # every polynomial is written in increments from y0 (its weights summing to 1,
+        # their derivatives to 0): a coordinate the field holds still stays bitwise
+        # constant, as under an explicit method (sums of the values themselves would
+        # move it by rounding, ~1e-14 a step for values ~1)
+        deltas = jtu.tree_map(lambda a, y: a - y[None], ys, y0)
+        # the predictor: the polynomial through the last k + 1 values (Euler's from the first)
+        w_pred = lagrange_weights(tau, k + 1, 1.0)
+        step_pred = jtu.tree_map(lambda a, b: jnp.where(count == 1, a, b),
+                                 terms.prod(f0, control), _combine(w_pred, deltas))
+        y_pred = jtu.tree_map(lambda y, u: y + u, y0, step_pred)
+        span = jnp.where(count == 1, 1.0, 1.0 - tau[jnp.minimum(k, self.history - 1)])
+        # the corrector: p'(1) = h f(t1, y1), p through y1 (node 1) and the last k values
+        nodes = jnp.concatenate([jnp.ones((1,), tau.dtype), tau])
+        d = lagrange_weights(nodes, k + 1, 1.0, derivative=True)  # (K + 1,)
+        flat_pred, unravel = ravel_pytree(y_pred)
+        flat_y0 = ravel_pytree(y0)[0]
+        flat_past = ravel_pytree(_combine(d[1:], deltas))[0]
+
+        def residual(v, a):
+            del a
+            f = ravel_pytree(terms.vf_prod(t1, unravel(v), args, control))[0]
+            return d[0] * (v - flat_y0) + flat_past - f
+
+        def solve(jac):
+            eye = jnp.eye(flat_pred.shape[0], dtype=flat_pred.dtype)
+            matrix = lax.stop_gradient(d[0] * eye - control * jac)  # an ODE's scalar control
+            state = self.root_finder.init(lambda v, a: (matrix @ v, None), lax.stop_gradient(flat_pred), None,
+                                          options={}, f_struct=jax.eval_shape(lambda: flat_pred),
+                                          aux_struct=None, tags=frozenset())
+            state = eqxi.nondifferentiable(state, name="BDF chord state")
+            sol = optx.root_find(residual, self.root_finder, flat_pred, None, options=dict(init_state=state),
+                                 throw=False, max_steps=self.root_find_max_steps)
+            return sol.value, sol.result == optx.RESULTS.successful
+
+        def retry(carry):
+            _, _, _, tries = carry
+            fresh = self._jacobian(terms, t1, y_pred, args)
+            v, ok = solve(fresh)
+            return v, ok, fresh, tries + 1
+
+        v1, ok = solve(jac)
+        v1, ok, jac1, _ = lax.while_loop(lambda c: (~c[1]) & (c[3] < 1), retry, (v1, ok, jac, 0))
+        y1 = unravel(v1)
+        scale = 1.0 / (1.0 + d[0] * span)
+        y_error = jtu.tree_map(lambda a, b: jnp.where(ok, scale * (a - b), jnp.inf), y1, y_pred)
+
+        deltas_c = jtu.tree_map(lambda a, b, y: jnp.concatenate([(a - y)[None], b]), y1, deltas, y0)
+        dense_info = dict(y0=y0, nodes=nodes, deltas=deltas_c, count=k + 1)
+        ts1 = jnp.concatenate([jnp.asarray(t1, ts.dtype)[None], ts[:-1]])
+        ys1 = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b[:-1]]), y1, ys)
+        count1 = jnp.minimum(count + 1, self.history).astype(jnp.int32)
+        return y1, y_error, dense_info, (ts1, ys1, count1, f0, jac1), dfx.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+
+BDF.__init__.__doc__ = """**Arguments:**
+
+- `order`: the highest order, an integer in `[1, 5]`; it keeps `order + 1` past
+    values of the solution.
+- `root_finder`: the iteration of each step, a [`diffrax.VeryChord`][] (its
+    tolerances by default the step-size controller's).
+- `root_find_max_steps`: the iteration's most steps before the Jacobian is
+    evaluated afresh (once) or the step rejected.
 """

@@ -22,7 +22,7 @@ from jaxtyping import Array
 from .executables import program
 from .hybrid.graph import HybridModel
 from . import checks
-from .multistep import Adams
+from .multistep import BDF, Adams
 from .status import CODE, OK
 
 METHODS = {
@@ -31,6 +31,7 @@ METHODS = {
     "dopri8": dfx.Dopri8,
     "kvaerno5": dfx.Kvaerno5,
     "adams": Adams,  # jaxwalk.multistep: two evaluations per step
+    "bdf": BDF,  # jaxwalk.multistep: implicit, orders 1-5, a kept Jacobian
 }
 ADJOINTS = {
     "forward": dfx.ForwardMode,  # jvp / jacfwd
@@ -66,8 +67,8 @@ class Solver(eqx.Module):
 STEP_CONTROL = {"adams": {"icoeff": 0.5}}
 # The error order of a method's first step, where it differs from the method's:
 # adams starts every visit at order 2 (Euler predicting, the trapezoidal rule
-# correcting), whose error is O(h^2).
-FIRST_ERROR_ORDER = {"adams": 2}
+# correcting), whose error is O(h^2); bdf at order 1 (backward Euler), the same.
+FIRST_ERROR_ORDER = {"adams": 2, "bdf": 2}
 
 
 def controller(solver: "Solver", norm=None) -> dfx.PIDController:
@@ -96,8 +97,8 @@ def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=No
     forward mode only: reverse mode through its history is wrong where a solve's
     start time is itself differentiated, as every visit's but the first is
     (jaxwalk/multistep.py, tests/test_multistep.py)."""
-    if solver.method == "adams" and solver.adjoint != "forward":
-        raise ValueError(f"Solver(method='adams') takes adjoint='forward' only, got {solver.adjoint!r}: "
+    if solver.method in ("adams", "bdf") and solver.adjoint != "forward":
+        raise ValueError(f"Solver(method={solver.method!r}) takes adjoint='forward' only, got {solver.adjoint!r}: "
                          "its reverse-mode derivative is not reliable yet (use tsit5 for grad)")
     method = METHODS[solver.method]() if method is None else method
     ctrl = controller(solver, norm)

@@ -11,6 +11,7 @@ from pathlib import Path
 import diffrax as dfx
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 import jaxwalk as jw
@@ -178,3 +179,18 @@ def test_the_alternating_benchmark_times_each_run_in_turns_and_restores_the_step
     assert simulate.STEP_CONTROL == saved
     with pytest.raises(Exception, match="METHOD:RTOL"):
         mod.parse_run("rk4:1e-8")
+
+
+def test_the_chord_counts_count_one_solve_per_step_and_restore_the_solver():
+    mod = _bench("chord_counts")
+    from jaxwalk import multistep
+    jacobian = multistep.BDF._jacobian
+    cfg = config.load(ROOT / "configs" / "compass.toml")
+    r = mod.counts(cfg, "bdf", 1e-8)
+    assert r["status"] == "ok" and r["visits"][0][0] == "ss" and r["steps"] == sum(s for _, s in r["visits"]) > 0
+    # every step solves its formula at least once, each solve at least two chord iterations
+    # (diffrax's VeryChord estimates its rate from two), and the visit's start has a Jacobian
+    assert r["root_finds"] >= r["steps"] and min(r["iterations"]) >= 2 and r["jacobians"] >= 1
+    assert r["root_finds"] - r["steps"] <= r["jacobians"] - 1  # a second solve only after a fresh Jacobian
+    assert multistep.BDF._jacobian is jacobian and multistep.optx.root_find is optx.root_find
+    assert mod.counts(cfg, "tsit5", 1e-8)["root_finds"] == 0

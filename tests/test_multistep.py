@@ -1,6 +1,8 @@
 """The Adams PECE solver (jaxwalk.multistep), tested as diffrax tests its solvers:
 convergence order, exactness on polynomials, vmap, forward-mode derivatives,
-events, its cost in evaluations, and one step map of the compass."""
+events, its cost in evaluations, and one step map of the compass; the behaviour
+both multistep solvers share (vmap, jacfwd, the compass, jaxwalk's adjoint check)
+for Adams and BDF (whose own tests are tests/test_bdf.py)."""
 
 import diffrax as dfx
 import jax
@@ -11,7 +13,7 @@ import pytest
 
 import jaxwalk as jw
 from jaxwalk import models, simulate
-from jaxwalk.multistep import Adams, integration_weights
+from jaxwalk.multistep import BDF, Adams, integration_weights
 
 A = jnp.array([[-0.1, 1.0], [-1.0, -0.1]])  # a damped rotation: y(t) = expm(A t) y0
 Y0 = jnp.array([1.0, 0.5])
@@ -134,9 +136,10 @@ def test_a_jump_restarts_the_history():
     assert float(jnp.max(jnp.abs(wrong.ys - cold.ys))) > 1e-3
 
 
-def test_vmap_over_lanes_of_different_step_counts_equals_each_lane_alone():
+@pytest.mark.parametrize("solver", [Adams(), BDF()], ids=["adams", "bdf"])
+def test_vmap_over_lanes_of_different_step_counts_equals_each_lane_alone(solver):
     def solve(y0, t1):
-        sol = dfx.diffeqsolve(LINEAR, Adams(), 0.0, t1, None, y0, saveat=dfx.SaveAt(t1=True),
+        sol = dfx.diffeqsolve(LINEAR, solver, 0.0, t1, None, y0, saveat=dfx.SaveAt(t1=True),
                               stepsize_controller=dfx.PIDController(rtol=1e-9, atol=1e-11))
         return sol.ys[-1], sol.stats["num_steps"]
 
@@ -150,14 +153,16 @@ def test_vmap_over_lanes_of_different_step_counts_equals_each_lane_alone():
         np.testing.assert_allclose(batched[i], y, rtol=1e-13, atol=1e-14)
 
 
-def test_jacfwd_through_diffeqsolve_matches_finite_differences():
+@pytest.mark.parametrize("solver", [Adams(), BDF()], ids=["adams", "bdf"])
+def test_jacfwd_through_diffeqsolve_matches_finite_differences(solver):
     """A pendulum; forward-mode through the adaptive solve against fourth-order
-    central differences of solves at rtol 1e-12."""
+    central differences of solves at rtol 1e-12 (BDF: each step's root by the
+    implicit function theorem; the solve's derivative is the ODE's to its error)."""
     term = dfx.ODETerm(lambda t, y, args: jnp.stack([y[1], -args * jnp.sin(y[0])]))
 
     @jax.jit
     def final(y0, g):
-        sol = dfx.diffeqsolve(term, Adams(), 0.0, 5.0, None, y0, g, adjoint=dfx.ForwardMode(),
+        sol = dfx.diffeqsolve(term, solver, 0.0, 5.0, None, y0, g, adjoint=dfx.ForwardMode(), max_steps=100_000,
                               stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-13))
         return sol.ys[-1]
 
@@ -189,17 +194,21 @@ def test_event_time_from_the_dense_output(solver):
     np.testing.assert_allclose(sol.ys[-1], [-0.5, -np.sqrt(3) / 2], atol=2e-12)
 
 
-def test_compass_step_map_with_adams_is_close_to_tsit5():
+@pytest.mark.parametrize("method, within", [("adams", 1e-8), ("bdf", 5e-8)])
+def test_compass_step_map_is_close_to_tsit5s(method, within):
+    """At rtol 1e-10. BDF's error constants are larger than Adams's and it has no
+    local extrapolation: its global error is 10-500 times rtol on tests/test_bdf.py's
+    linear problem, whence its wider bound."""
     m = models.get("compass")
     p = m.Params()
     z = jnp.array([m.GUESS[c] for c in m.MODEL.section.coordinates])
     out = {}
-    for method in ("tsit5", "adams"):
-        solver = jw.Solver(method=method, rtol=1e-10, atol=1e-12)
+    for name in ("tsit5", method):
+        solver = jw.Solver(method=name, rtol=1e-10, atol=1e-12)
         z1, info = jax.jit(lambda z: jw.step(m.MODEL, z, p, solver))(z)
-        assert int(info.status) == 0, method
-        out[method] = (z1, int(jnp.sum(info.num_steps)))
-    assert float(jnp.max(jnp.abs(out["adams"][0] - out["tsit5"][0]))) < 1e-8, out
+        assert int(info.status) == 0, name
+        out[name] = (z1, int(jnp.sum(info.num_steps)))
+    assert float(jnp.max(jnp.abs(out[method][0] - out["tsit5"][0]))) < within, out
 
 
 def test_variable_order_takes_longer_steps_where_stability_limits_them():
@@ -298,8 +307,9 @@ def test_reverse_mode_with_a_differentiated_start_time_recomputed_from_checkpoin
     assert _reverse_against_forward(0.0, dfx.RecursiveCheckpointAdjoint()) < 1e-10
 
 
-def test_jaxwalk_refuses_a_reverse_adjoint_with_adams():
+@pytest.mark.parametrize("method", ["adams", "bdf"])
+def test_jaxwalk_refuses_a_reverse_adjoint_with_its_multistep_solvers(method):
     m = models.get("compass")
     z = jnp.array([m.GUESS[c] for c in m.MODEL.section.coordinates])
     with pytest.raises(ValueError, match="adjoint='forward' only"):
-        jw.step(m.MODEL, z, m.Params(), jw.Solver(method="adams", adjoint="reverse"))
+        jw.step(m.MODEL, z, m.Params(), jw.Solver(method=method, adjoint="reverse"))

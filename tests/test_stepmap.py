@@ -206,14 +206,14 @@ def _status(z, p=None, solver=TIGHT, model=compass.MODEL):
     return jw.STATUSES[int(info.status)], info
 
 
-@pytest.mark.parametrize("method", ["tsit5", "adams"])
+@pytest.mark.parametrize("method", ["tsit5", "adams", "bdf"])
 def test_a_walker_that_falls_ends_with_status_fall(method):
     status, info = _status([0.32, 0.2, 1.8], solver=TIGHT.replace(method=method))  # too slow: it falls back
     assert status == "fall"
     assert int(info.failed_domain) == 0
 
 
-@pytest.mark.parametrize("method", ["tsit5", "adams"])
+@pytest.mark.parametrize("method", ["tsit5", "adams", "bdf"])
 def test_time_limit_and_solver_failure_are_named(method):
     short = eqx.tree_at(lambda m: m.domains[0].max_duration, compass.MODEL, 0.05)
     solver = TIGHT.replace(method=method)
@@ -221,7 +221,7 @@ def test_time_limit_and_solver_failure_are_named(method):
     assert _status([0.32, 1.5, 1.8], solver=solver.replace(max_steps=3))[0] == "solver_failed"
 
 
-@pytest.mark.parametrize("method", ["tsit5", "adams"])
+@pytest.mark.parametrize("method", ["tsit5", "adams", "bdf"])
 def test_nan_input_gives_a_named_status_not_nan_output(method):
     # (adams's first step is chosen from the entry state: a NaN one must not reach a solve)
     status, info = _status([np.nan, 1.5, 1.8], solver=TIGHT.replace(method=method))

@@ -426,8 +426,8 @@ def jacobian_cost(model, p, solver, z, zs=None) -> dict:
 # Vector-field evaluations per solver step, accepted or rejected (counted on a small
 # ODE with a host callback in the field, tests/test_multistep.py for adams); every
 # diffeqsolve adds one at its start (FSAL or the history's first value), a visit that
-# does not happen (t1 = t0) included. Implicit kvaerno5: Newton iterations vary.
-EVALS_PER_STEP = {"tsit5": 6, "dopri5": 6, "dopri8": 13, "adams": 2, "kvaerno5": None}
+# does not happen (t1 = t0) included. Implicit kvaerno5 and bdf: Newton iterations vary.
+EVALS_PER_STEP = {"tsit5": 6, "dopri5": 6, "dopri8": 13, "adams": 2, "kvaerno5": None, "bdf": None}
 
 
 def evaluations(method: str, visit_steps) -> int | None:
