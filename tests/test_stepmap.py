@@ -35,6 +35,19 @@ def test_jacfwd_of_step_map_matches_central_finite_differences(name):
     assert err < 1e-6, err
 
 
+@pytest.mark.parametrize("method", ["adams", "bdf"])
+def test_jacfwd_of_step_map_with_a_multistep_solver_matches_its_finite_differences(method):
+    """The Poincare Jacobian through jaxwalk.multistep's solvers (bdf: each step's
+    root by the implicit function theorem), against central differences of the same
+    solver's step map; bounds as above."""
+    m, p, g = gait("compass")
+    P = jax.jit(jw.step_map(m.MODEL, p, TIGHT.replace(method=method)))
+    J = jax.jit(jax.jacfwd(P))(g.z)
+    err = float(jnp.max(jnp.abs(_central_fd(P, g.z, 1e-4) - J)))
+    assert err < 1e-6, err
+    assert float(jnp.max(jnp.abs(J - g.jacobian))) < 1e-6
+
+
 def test_vmap_over_64_states_equals_64_single_calls():
     m, p, g = gait("compass")
     zs = g.z + 0.01 * jax.random.normal(jax.random.PRNGKey(0), (64, 3))
