@@ -14,6 +14,7 @@ iteration (:class:`diffrax.VeryChord`) on it.
 Nothing here depends on the rest of jaxwalk: the module could go upstream as is.
 """
 
+import abc
 from collections.abc import Callable
 from typing import ClassVar
 
@@ -107,6 +108,20 @@ def _combine(weights: Array, ks: PyTree[Array]) -> PyTree[Array]:
     )
 
 
+def _filled(t0, value, k: int):
+    """A history of ``k`` entries, every one ``(t0, value)``: times ``(k,)`` and a
+    PyTree of shape ``(k, *value.shape)``."""
+    ts = jnp.full((k,), t0, dtype=jnp.result_type(t0, float))
+    return ts, jtu.tree_map(lambda v: jnp.broadcast_to(v, (k,) + jnp.shape(v)), value)
+
+
+def _pushed(ts, values, t1, value):
+    """The history ``(ts, values)`` (newest first) with ``(t1, value)`` in front and
+    its oldest entry dropped."""
+    ts1 = jnp.concatenate([jnp.asarray(t1, ts.dtype)[None], ts[:-1]])
+    return ts1, jtu.tree_map(lambda v, old: jnp.concatenate([v[None], old[:-1]]), value, values)
+
+
 def _safe_step(t0, t1):
     """``t1 - t0``, but one where it is zero (a lane of a batch that is done runs
     its steps over an empty interval; its results are discarded)."""
@@ -114,7 +129,27 @@ def _safe_step(t0, t1):
     return jnp.where(h == 0, jnp.ones_like(h), h)
 
 
-class AdamsInterpolation(dfx.AbstractLocalInterpolation):
+class _StepPolynomial(dfx.AbstractLocalInterpolation):
+    """A step's dense output as ``y0`` plus a polynomial increment at ``sigma = (t -
+    t0) / (t1 - t0)`` (the two solvers' only difference: :meth:`increment`)."""
+
+    t0: eqx.AbstractVar[ArrayLike]
+    t1: eqx.AbstractVar[ArrayLike]
+    y0: eqx.AbstractVar[PyTree[Array]]
+
+    @abc.abstractmethod
+    def increment(self, sigma: Array) -> PyTree[Array]:
+        """The solution at ``sigma`` less ``y0``."""
+
+    def evaluate(self, t0: ArrayLike, t1: ArrayLike | None = None, left: bool = True) -> PyTree[Array]:
+        del left
+        if t1 is not None:
+            return jtu.tree_map(lambda a, b: a - b, self.evaluate(t1), self.evaluate(t0))
+        sigma = (t0 - self.t0) / _safe_step(self.t0, self.t1)
+        return jtu.tree_map(lambda y, d: y + d, self.y0, self.increment(sigma))
+
+
+class AdamsInterpolation(_StepPolynomial):
     r"""Dense output of an :class:`Adams` step: the corrector's own polynomial,
 
     $y(t) = y_0 + \int_{t_0}^{t} P(s)\,ds$, with $P$ interpolating the vector field at
@@ -138,13 +173,8 @@ class AdamsInterpolation(dfx.AbstractLocalInterpolation):
     ks: PyTree[Array]
     count: Array
 
-    def evaluate(self, t0: ArrayLike, t1: ArrayLike | None = None, left: bool = True) -> PyTree[Array]:
-        del left
-        if t1 is not None:
-            return jtu.tree_map(lambda a, b: a - b, self.evaluate(t1), self.evaluate(t0))
-        sigma = (t0 - self.t0) / _safe_step(self.t0, self.t1)
-        w = integration_weights(self.nodes, self.count, sigma)
-        return jtu.tree_map(lambda y, d: y + d, self.y0, _combine(w, self.ks))
+    def increment(self, sigma):
+        return _combine(integration_weights(self.nodes, self.count, sigma), self.ks)
 
 
 class Adams(dfx.AbstractAdaptiveSolver):
@@ -250,11 +280,8 @@ class Adams(dfx.AbstractAdaptiveSolver):
         return self._start(t0, f0)
 
     def _start(self, t0, f0):
-        k = self.history
-        ts = jnp.full((k,), t0, dtype=jnp.result_type(t0, float))
-        fs = jtu.tree_map(lambda f: jnp.broadcast_to(f, (k,) + jnp.shape(f)), f0)
         one = jnp.asarray(1, dtype=jnp.int32)
-        return ts, fs, one, one
+        return *_filled(t0, f0, self.history), one, one
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         ts, fs, count, k = solver_state
@@ -311,8 +338,7 @@ class Adams(dfx.AbstractAdaptiveSolver):
         k1 = jnp.clip(k1, 1, count1).astype(jnp.int32)
 
         dense_info = dict(y0=y0, nodes=nodes, ks=ks_c, count=k + 1)
-        ts1 = jnp.concatenate([jnp.asarray(t1, ts.dtype)[None], ts[:-1]])
-        fs1 = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b[:-1]]), f1, fs)
+        ts1, fs1 = _pushed(ts, fs, t1, f1)
         return y1, y_error, dense_info, (ts1, fs1, count1, k1), dfx.RESULTS.successful
 
     def func(self, terms, t0, y0, args):
@@ -338,7 +364,7 @@ Adams.__init__.__doc__ = """**Arguments:**
 """
 
 
-class BDFInterpolation(dfx.AbstractLocalInterpolation):
+class BDFInterpolation(_StepPolynomial):
     r"""Dense output of a :class:`BDF` step: the polynomial the step's formula
     differentiates, interpolating the solution at the step's end and at the history's
     times, so that it is exactly the step's solution at `t1` and of the step's order.
@@ -360,13 +386,8 @@ class BDFInterpolation(dfx.AbstractLocalInterpolation):
     deltas: PyTree[Array]
     count: Array
 
-    def evaluate(self, t0: ArrayLike, t1: ArrayLike | None = None, left: bool = True) -> PyTree[Array]:
-        del left
-        if t1 is not None:
-            return jtu.tree_map(lambda a, b: a - b, self.evaluate(t1), self.evaluate(t0))
-        sigma = (t0 - self.t0) / _safe_step(self.t0, self.t1)
-        step = _combine(lagrange_weights(self.nodes, self.count, sigma), self.deltas)
-        return jtu.tree_map(lambda y, u: y + u, self.y0, step)
+    def increment(self, sigma):
+        return _combine(lagrange_weights(self.nodes, self.count, sigma), self.deltas)
 
 
 class BDF(dfx.AbstractImplicitSolver, dfx.AbstractAdaptiveSolver):
@@ -454,11 +475,8 @@ class BDF(dfx.AbstractImplicitSolver, dfx.AbstractAdaptiveSolver):
         return self._start(terms, t0, y0, args)
 
     def _start(self, terms, t0, y0, args):
-        k = self.history
-        ts = jnp.full((k,), t0, dtype=jnp.result_type(t0, float))
-        ys = jtu.tree_map(lambda y: jnp.broadcast_to(y, (k,) + jnp.shape(y)), y0)
         f0 = terms.vf(t0, y0, args)
-        return ts, ys, jnp.asarray(1, dtype=jnp.int32), f0, self._jacobian(terms, t0, y0, args)
+        return *_filled(t0, y0, self.history), jnp.asarray(1, dtype=jnp.int32), f0, self._jacobian(terms, t0, y0, args)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         if made_jump is not False:
@@ -478,7 +496,7 @@ class BDF(dfx.AbstractImplicitSolver, dfx.AbstractAdaptiveSolver):
         step_pred = jtu.tree_map(lambda a, b: jnp.where(count == 1, a, b),
                                  terms.prod(f0, control), _combine(w_pred, deltas))
         y_pred = jtu.tree_map(lambda y, u: y + u, y0, step_pred)
-        span = jnp.where(count == 1, 1.0, 1.0 - tau[jnp.minimum(k, self.history - 1)])
+        span = jnp.where(count == 1, 1.0, 1.0 - tau[k])  # (the first predictor's: a double node at 0)
         # the corrector: p'(1) = h f(t1, y1), p through y1 (node 1) and the last k values
         nodes = jnp.concatenate([jnp.ones((1,), tau.dtype), tau])
         d = lagrange_weights(nodes, k + 1, 1.0, derivative=True)  # (K + 1,)
@@ -516,8 +534,7 @@ class BDF(dfx.AbstractImplicitSolver, dfx.AbstractAdaptiveSolver):
 
         deltas_c = jtu.tree_map(lambda a, b, y: jnp.concatenate([(a - y)[None], b]), y1, deltas, y0)
         dense_info = dict(y0=y0, nodes=nodes, deltas=deltas_c, count=k + 1)
-        ts1 = jnp.concatenate([jnp.asarray(t1, ts.dtype)[None], ts[:-1]])
-        ys1 = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b[:-1]]), y1, ys)
+        ts1, ys1 = _pushed(ts, ys, t1, y1)
         count1 = jnp.minimum(count + 1, self.history).astype(jnp.int32)
         return y1, y_error, dense_info, (ts1, ys1, count1, f0, jac1), dfx.RESULTS.successful
 

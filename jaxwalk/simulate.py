@@ -69,6 +69,10 @@ STEP_CONTROL = {"adams": {"icoeff": 0.5}}
 # adams starts every visit at order 2 (Euler predicting, the trapezoidal rule
 # correcting), whose error is O(h^2); bdf at order 1 (backward Euler), the same.
 FIRST_ERROR_ORDER = {"adams": 2, "bdf": 2}
+# The methods differentiated in forward mode only (jaxwalk/multistep.py's): reverse
+# mode through their history is wrong where a solve's start time is itself
+# differentiated, as every visit's but the first is (tests/test_multistep.py).
+FORWARD_ONLY = ("adams", "bdf")
 
 
 def controller(solver: "Solver", norm=None) -> dfx.PIDController:
@@ -91,13 +95,11 @@ def first_step(ctrl: dfx.PIDController, term, method, t0, t1, y0, args, error_or
 
 def _solve(term, t0, t1, x0, args, solver: "Solver", saveat, event=None, norm=None, method=None):
     """The one ``diffeqsolve`` call of every flow: the solver's method, tolerances,
-    step control (:func:`controller`; adams's first step: :func:`first_step`), step
+    step control (:func:`controller`; adams's and bdf's first step: :func:`first_step`), step
     limit and adjoint (``method``: a solver object in place of the named one); never
-    throws (the result code becomes a status). ``adams`` is differentiated in
-    forward mode only: reverse mode through its history is wrong where a solve's
-    start time is itself differentiated, as every visit's but the first is
-    (jaxwalk/multistep.py, tests/test_multistep.py)."""
-    if solver.method in ("adams", "bdf") and solver.adjoint != "forward":
+    throws (the result code becomes a status); a method of :data:`FORWARD_ONLY`
+    with another adjoint is refused."""
+    if solver.method in FORWARD_ONLY and solver.adjoint != "forward":
         raise ValueError(f"Solver(method={solver.method!r}) takes adjoint='forward' only, got {solver.adjoint!r}: "
                          "its reverse-mode derivative is not reliable yet (use tsit5 for grad)")
     method = METHODS[solver.method]() if method is None else method
